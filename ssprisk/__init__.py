@@ -1,0 +1,71 @@
+"""ssprisk: risk-averse stochastic shortest path planning.
+
+Reproduces and extends Ahmadi, Dixit, Burdick and Ames, "Risk-Averse Stochastic Shortest
+Path Planning" (CDC 2021): the transient MDP model, coherent one-step risk measures, exact
+risk-averse Bellman solvers, a correct well-posedness certificate, the paper's
+difference-convex programs, and the rover experiment of its Table 1.
+"""
+
+from .bellman import (
+    Solution,
+    bellman_operator,
+    bellman_residual,
+    evaluate_policy,
+    greedy_policy,
+    newton,
+    policy_iteration,
+    policy_operator,
+    q_values,
+    solve,
+    value_iteration,
+)
+from .errors import ConvergenceWarning, IllPosedError, InvalidSSPError, SolverError
+from .mdp import SSP
+from .risk import CVaR, EVaR, Expectation, MeanSemideviation, RiskMeasure, WorstCase, parse_risk
+from .wellposed import (
+    AssumptionCheck,
+    Attractor,
+    Prop2Bound,
+    RobustCertificate,
+    check_assumption1,
+    proposition2_bound,
+    robust_attractor,
+    robust_certificate,
+)
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "SSP",
+    "RiskMeasure",
+    "Expectation",
+    "CVaR",
+    "EVaR",
+    "WorstCase",
+    "MeanSemideviation",
+    "parse_risk",
+    "Solution",
+    "q_values",
+    "bellman_operator",
+    "policy_operator",
+    "greedy_policy",
+    "bellman_residual",
+    "value_iteration",
+    "evaluate_policy",
+    "policy_iteration",
+    "newton",
+    "solve",
+    "check_assumption1",
+    "proposition2_bound",
+    "robust_certificate",
+    "robust_attractor",
+    "AssumptionCheck",
+    "Prop2Bound",
+    "RobustCertificate",
+    "Attractor",
+    "InvalidSSPError",
+    "IllPosedError",
+    "SolverError",
+    "ConvergenceWarning",
+    "__version__",
+]

@@ -1,0 +1,819 @@
+r"""Risk-averse Bellman operators and exact solvers (the paper's Theorem 1 and Lemma 1).
+
+For a one-step coherent risk measure :math:`\sigma` the operators are
+
+.. math::
+    (\mathfrak D_\mu J)(s) = c(s,\mu(s)) + \sigma\big(J, s, T(\cdot\mid s,\mu(s))\big), \qquad
+    (\mathfrak D J)(s) = \min_a \big[c(s,a) + \sigma\big(J, s, T(\cdot\mid s,a)\big)\big],
+
+with :math:`J = 0` pinned on the goal. Both are monotone (Lemma 1). Theorem 1 says that value
+iteration :math:`J^{k+1} = \mathfrak D J^k` converges to :math:`J^*` from any nonnegative
+:math:`J^0`, that :math:`J^*` is the unique fixed point, that :math:`J_\mu = \mathfrak D_\mu
+J_\mu` has a unique solution for each stationary policy, and that the greedy policy of
+:math:`J^*` is optimal.
+
+The paper stops there, calling the nonlinear equations the obstacle. We solve them exactly:
+
+*Exact policy evaluation* (:func:`evaluate_policy`). By Proposition 1 and positive
+homogeneity, :math:`\sigma_{s}(J) = \max_{q\in\mathcal Q_s} \langle q, J\rangle` and the
+maximizer :math:`q_k = ` ``risk.worst_case`` at :math:`J_k` makes the linearization exact at
+that point: :math:`\sigma_s(J_k) = \langle q_k, J_k \rangle` and :math:`\sigma_s(J) \ge
+\langle q_k, J\rangle` everywhere. The Newton step solves the sparse linear system
+:math:`(I - Q_k) J_{k+1} = c_\mu` on the non-goal states. Starting from the risk-neutral
+value (which is below :math:`J_\mu` because :math:`\sigma \ge \mathbb E`) the iterates
+increase monotonically to :math:`J_\mu`: :math:`J_{k+1} = c_\mu + Q_k J_{k+1} \le
+\mathfrak D_\mu J_{k+1}` gives :math:`J_{k+1} \le J_\mu`, and :math:`(I-Q_{k+1})J_{k+1} \le
+c_\mu` gives :math:`J_{k+1} \le J_{k+2}`. The convergence is finite for polyhedral measures
+(CVaR) and superlinear for smooth ones (EVaR). With positive costs and a finite
+:math:`J_\mu`, every worst-case kernel is transient (its Neumann series is bounded by
+:math:`J_\mu`), so a singular :math:`I - Q_k` proves :math:`J_\mu = +\infty`.
+
+*Policy iteration* (:func:`policy_iteration`): exact evaluation, then greedy improvement,
+until the policy is stable. Monotone: :math:`J_{\mu_{k+1}} \le J_{\mu_k}`.
+
+*Semismooth Newton* (:func:`newton`): the greedy policy and the worst-case kernel are both
+updated at every step (cf. "Semismooth Newton methods for risk-averse dynamic programming",
+arXiv 2501.13612, for the discounted case). A step can meet an improper or singular
+worst-case kernel even when :math:`J^*` is finite; such steps are rejected and replaced by
+value-iteration sweeps, after which Newton is retried. A failed step is *not* evidence of
+ill-posedness: finiteness is decided by :func:`ssprisk.robust_certificate`.
+
+*Divergence is an answer.* Before iterating, every solver asks the robust certificate
+whether :math:`J^*` is finite. If not, it raises :class:`~ssprisk.IllPosedError` naming the
+states from which no robustly proper policy exists, or, with ``on_failure="return"``,
+returns a :class:`Solution` with ``converged=False``, :math:`J = +\infty` on those states
+and the exact finite values elsewhere.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.csgraph as csgraph
+import scipy.sparse.linalg as spla
+
+from .errors import ConvergenceWarning, IllPosedError, SolverError
+from .mdp import SSP
+from .risk import Expectation, RiskMeasure
+from .wellposed import RobustCertificate, robust_attractor, robust_certificate
+
+__all__ = [
+    "Solution",
+    "q_values",
+    "bellman_operator",
+    "policy_operator",
+    "greedy_policy",
+    "bellman_residual",
+    "value_iteration",
+    "evaluate_policy",
+    "policy_iteration",
+    "newton",
+    "solve",
+    "METHODS",
+]
+
+OnFailure = Literal["raise", "return"]
+
+
+# --------------------------------------------------------------------------- result type
+@dataclass(frozen=True)
+class Solution:
+    """The answer of every ssprisk solver (VI, PI, Newton, policy evaluation, DCP).
+
+    Attributes
+    ----------
+    J : ndarray of shape (n_states,)
+        The value function (``+inf`` where the value is infinite).
+    policy : ndarray of int, shape (n_states,)
+        A greedy (optimal) stationary policy, or the evaluated policy.
+    converged : bool
+        Whether the method reached its tolerance (False also for ill-posed problems).
+    n_iter : int
+        Outer iterations (VI sweeps, PI improvements, Newton steps, convex-concave steps).
+    residuals : ndarray of float
+        History of the relative Bellman residual :math:`\\|\\mathfrak D J - J\\|_\\infty /
+        \\max(1, \\|J\\|_\\infty)` (for :func:`evaluate_policy`, of :math:`\\mathfrak D_\\mu`).
+    method : str
+        ``"vi"``, ``"pi"``, ``"newton"``, ``"evaluate"`` or ``"dcp"``.
+    risk : RiskMeasure
+    start : int
+        The SSP's initial state, for :meth:`value_at`.
+    message : str
+        A human-readable account of how the solve ended.
+    status : str
+        ``"optimal"``, ``"max_iter"``, ``"ill_posed"``, or a solver's own status.
+    wall_time : float
+        Seconds spent in the solver.
+    info : dict
+        Method-specific extras (inner iterations, fallbacks, dccp status, ...).
+    """
+
+    J: np.ndarray = field(repr=False)
+    policy: np.ndarray = field(repr=False)
+    converged: bool
+    n_iter: int
+    residuals: np.ndarray = field(repr=False)
+    method: str
+    risk: RiskMeasure
+    start: int = 0
+    message: str = ""
+    status: str = "optimal"
+    wall_time: float = float("nan")
+    info: dict = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def residual(self) -> float:
+        """The last relative Bellman residual (``nan`` if none was recorded)."""
+        return float(self.residuals[-1]) if len(self.residuals) else float("nan")
+
+    def value_at(self, state: int | None = None) -> float:
+        """:math:`J(s)`, by default at the SSP's initial state :math:`s_0`."""
+        return float(self.J[self.start if state is None else state])
+
+    def __repr__(self) -> str:
+        return (
+            f"Solution(method={self.method!r}, risk={self.risk!r}, J[s0]={self.value_at():.10g}, "
+            f"converged={self.converged}, n_iter={self.n_iter}, residual={self.residual:.3g}, "
+            f"status={self.status!r})"
+        )
+
+
+# --------------------------------------------------------------------------- operators
+def _check_J(ssp: SSP, J, name: str = "J", *, nonneg: bool = False) -> np.ndarray:
+    J = np.asarray(J, dtype=np.float64)
+    if J.shape != (ssp.n_states,):
+        raise ValueError(f"{name} must have shape ({ssp.n_states},), got {J.shape}")
+    if np.any(np.isnan(J)):
+        raise ValueError(f"{name} contains NaN at state {int(np.flatnonzero(np.isnan(J))[0])}")
+    if nonneg and np.any(J < 0):
+        raise ValueError(f"{name} must be nonnegative; {name}[{int(np.flatnonzero(J < 0)[0])}] < 0")
+    return J
+
+
+def _q(ssp: SSP, risk: RiskMeasure, J: np.ndarray, allowed: np.ndarray | None = None) -> np.ndarray:
+    """Q(s, a) = c(s, a) + sigma(J, s, T(.|s,a)), shape (S, A); goal rows 0."""
+    Q = ssp.cost + risk._value(J[ssp.succ], ssp.prob)
+    if allowed is not None:
+        Q = np.where(allowed, Q, np.inf)
+    Q[ssp.is_goal] = 0.0
+    return Q
+
+
+def q_values(ssp: SSP, risk: RiskMeasure, J) -> np.ndarray:
+    """State-action values :math:`c(s,a) + \\sigma(J, s, T(\\cdot\\mid s,a))`.
+
+    Parameters
+    ----------
+    ssp : SSP
+    risk : RiskMeasure
+    J : array_like of shape (n_states,)
+
+    Returns
+    -------
+    ndarray of shape (n_states, n_actions)
+        Zero on the goal rows.
+    """
+    return _q(ssp, risk, _check_J(ssp, J))
+
+
+def _greedy(Q: np.ndarray, current: np.ndarray | None = None, rtol: float = 1e-12) -> np.ndarray:
+    """argmin over actions; keep the current action when it is within rtol of the min.
+
+    Keeping the incumbent on ties stops policy iteration from cycling between equally
+    good actions.
+    """
+    pol = np.argmin(Q, axis=1)
+    if current is not None:
+        qmin = Q[np.arange(Q.shape[0]), pol]
+        qcur = Q[np.arange(Q.shape[0]), current]
+        keep = qcur <= qmin + rtol * np.maximum(1.0, np.abs(qmin))
+        pol = np.where(keep, current, pol)
+    return pol
+
+
+def greedy_policy(ssp: SSP, risk: RiskMeasure, J) -> np.ndarray:
+    """The greedy policy :math:`\\arg\\min_a [c(s,a) + \\sigma(J, s, T(\\cdot\\mid s,a))]` (lowest index on ties)."""
+    return _greedy(q_values(ssp, risk, J))
+
+
+def bellman_operator(ssp: SSP, risk: RiskMeasure, J) -> tuple[np.ndarray, np.ndarray]:
+    """Apply :math:`\\mathfrak D` (the paper's Lemma 1).
+
+    Parameters
+    ----------
+    ssp : SSP
+    risk : RiskMeasure
+    J : array_like of shape (n_states,)
+
+    Returns
+    -------
+    TJ : ndarray of shape (n_states,)
+        :math:`\\mathfrak D J`, zero on the goal.
+    policy : ndarray of int, shape (n_states,)
+        The greedy policy attaining the minimum (lowest index on ties).
+
+    Examples
+    --------
+    >>> import numpy as np, ssprisk
+    >>> P = np.array([[[0.5, 0.5], [0.0, 1.0]]])
+    >>> ssp = ssprisk.SSP.from_dense(P, [[1.0], [0.0]], goal=1, start=0)
+    >>> TJ, pol = ssprisk.bellman_operator(ssp, ssprisk.Expectation(), np.array([2.0, 0.0]))
+    >>> TJ.tolist(), pol.tolist()
+    ([2.0, 0.0], [0, 0])
+    """
+    Q = _q(ssp, risk, _check_J(ssp, J))
+    pol = _greedy(Q)
+    return Q[np.arange(ssp.n_states), pol], pol
+
+
+def policy_operator(ssp: SSP, risk: RiskMeasure, J, policy) -> np.ndarray:
+    """Apply :math:`\\mathfrak D_\\mu` for a stationary policy ``policy`` of shape (n_states,)."""
+    J = _check_J(ssp, J)
+    succ, prob = ssp.policy_kernel(policy)
+    pol = ssp.check_policy(policy)
+    out = ssp.cost[np.arange(ssp.n_states), pol] + risk._value(J[succ], prob)
+    out[ssp.is_goal] = 0.0
+    return out
+
+
+def _rel_residual(J: np.ndarray, TJ: np.ndarray, mask: np.ndarray) -> float:
+    if not mask.any():
+        return 0.0
+    d = np.abs(TJ[mask] - J[mask]).max()
+    scale = max(1.0, float(np.abs(TJ[mask]).max()))
+    return float(d / scale)
+
+
+def bellman_residual(ssp: SSP, risk: RiskMeasure, J) -> float:
+    """Relative Bellman residual over the finite states.
+
+    :math:`\\|\\mathfrak D J - J\\|_\\infty / \\max(1, \\|\\mathfrak D J\\|_\\infty)`.
+    """
+    J = _check_J(ssp, J)
+    mask = np.isfinite(J)
+    TJ, _ = bellman_operator(ssp, risk, np.where(mask, J, 0.0))
+    return _rel_residual(J, TJ, mask & ~ssp.is_goal)
+
+
+# --------------------------------------------------------------------------- internals
+@dataclass
+class _Ctx:
+    """What every solver needs: the SSP restricted to its finite part."""
+
+    ssp: SSP
+    risk: RiskMeasure
+    finite: np.ndarray  # (S,) states with finite J*
+    allowed: np.ndarray | None  # (S, A) actions kept inside the finite states, None = all
+    cert: RobustCertificate | None
+    t0: float
+
+    @property
+    def unknown(self) -> np.ndarray:
+        return self.finite & ~self.ssp.is_goal
+
+    def fill(self, J: np.ndarray) -> np.ndarray:
+        return np.where(self.finite, J, np.inf)
+
+
+def _make_ctx(ssp: SSP, risk: RiskMeasure, *, check_wellposed: bool, on_failure: OnFailure) -> _Ctx:
+    if not isinstance(ssp, SSP):
+        raise TypeError(f"ssp must be an ssprisk.SSP, got {type(ssp).__name__}")
+    if not isinstance(risk, RiskMeasure):
+        raise TypeError(f"risk must be a ssprisk RiskMeasure (e.g. ssprisk.CVaR(0.3)), got {risk!r}")
+    if on_failure not in ("raise", "return"):
+        raise ValueError(f"on_failure must be 'raise' or 'return', got {on_failure!r}")
+    t0 = time.perf_counter()
+    S = ssp.n_states
+    if not check_wellposed:
+        return _Ctx(ssp, risk, np.ones(S, bool), None, None, t0)
+    cert = robust_certificate(ssp, risk, bound=False)
+    if cert.finite:
+        return _Ctx(ssp, risk, np.ones(S, bool), None, cert, t0)
+    off = cert.offending_states
+    msg = _illposed_message(ssp, risk, cert)
+    if not cert.exact:
+        warnings.warn(
+            msg + " Some of these states have zero costs, so their values may still be finite; "
+            "solving on the certified states only.",
+            ConvergenceWarning,
+            stacklevel=3,
+        )
+    elif on_failure == "raise":
+        raise IllPosedError(msg, states=off, certificate=cert)
+    return _Ctx(ssp, risk, cert.finite_states.copy(), cert.allowed, cert, t0)
+
+
+def _illposed_message(ssp: SSP, risk: RiskMeasure, cert: RobustCertificate) -> str:
+    off = cert.offending_states
+    shown = ", ".join(str(int(s)) for s in off[:10]) + (", ..." if off.size > 10 else "")
+    start = " (including the start state)" if not cert.finite_states[ssp.start] else ""
+    return (
+        f"the nested {risk.name} values are infinite at {off.size} state(s){start}: {shown}. "
+        f"From these states no robustly proper policy exists: under every policy the adversary of "
+        f"the {risk.name} risk envelope can keep the process away from the goal with a reweighted "
+        f"probability of 1 (for CVaR/EVaR: every action has T(states that reach the goal | s, a) "
+        f"<= 1 - eps). The paper's Assumption 1 does not rule this out; see ssprisk.robust_certificate."
+    )
+
+
+def _reachers(succ: np.ndarray, weight: np.ndarray, src: np.ndarray, is_goal: np.ndarray) -> np.ndarray:
+    """States (among ``src``) that reach the goal in the graph of positive ``weight``."""
+    S, K = succ.shape
+    rows = np.repeat(np.arange(S), K)
+    keep = (weight.ravel() > 0) & np.repeat(src, K)
+    # reverse edges succ -> s, plus a super node S -> every goal
+    r = np.concatenate([succ.ravel()[keep], np.full(int(is_goal.sum()), S)])
+    c = np.concatenate([rows[keep], np.flatnonzero(is_goal)])
+    G = sp.csr_array((np.ones(r.size, dtype=np.int8), (r, c)), shape=(S + 1, S + 1))
+    order = csgraph.breadth_first_order(G, S, directed=True, return_predecessors=False)
+    out = np.zeros(S + 1, dtype=bool)
+    out[order] = True
+    return out[:S]
+
+
+def _linear_solve(ctx: _Ctx, policy: np.ndarray, q: np.ndarray) -> tuple[np.ndarray | None, str]:
+    """Solve (I - Q) J = c_policy on the unknown states; Q puts ``q`` on the policy's successors.
+
+    Returns (J, "") or (None, reason) when the kernel is improper (singular system).
+    """
+    ssp = ctx.ssp
+    S = ssp.n_states
+    rows = np.arange(S)
+    succ = ssp.succ[rows, policy]
+    unk = ctx.unknown
+    reach = _reachers(succ, q, unk, ssp.is_goal)
+    bad = unk & ~reach
+    if bad.any():
+        first = int(np.flatnonzero(bad)[0])
+        return (
+            None,
+            f"the worst-case kernel is improper: {int(bad.sum())} state(s) (e.g. {first}) cannot reach the goal",
+        )
+    idx = np.flatnonzero(unk)
+    pos = np.full(S, -1)
+    pos[idx] = np.arange(idx.size)
+    K = succ.shape[1]
+    sc = succ[idx].ravel()
+    qq = q[idx].ravel()
+    r = np.repeat(np.arange(idx.size), K)
+    inside = (pos[sc] >= 0) & (qq != 0)
+    n = idx.size
+    M = sp.csr_array((qq[inside], (r[inside], pos[sc[inside]])), shape=(n, n))
+    A = sp.eye_array(n, format="csr") - M
+    b = ssp.cost[idx, policy[idx]]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", spla.MatrixRankWarning)
+        try:
+            if n == 0:
+                x = np.zeros(0)
+            elif n == 1:
+                x = b / A.toarray()[0]
+            else:
+                x = spla.spsolve(A.tocsc(), b)
+        except (spla.MatrixRankWarning, RuntimeError) as exc:  # singular to working precision
+            return None, f"the worst-case linear system is singular ({exc})"
+    x = np.atleast_1d(np.asarray(x, dtype=np.float64))
+    if not np.all(np.isfinite(x)):
+        return None, "the worst-case linear system gave non-finite values (nearly improper kernel)"
+    J = np.zeros(S)
+    J[idx] = np.maximum(x, 0.0)  # the exact solution is >= 0; clip round-off
+    J[~ctx.finite] = 0.0
+    return J, ""
+
+
+def _policy_values(ctx: _Ctx, J: np.ndarray, policy: np.ndarray, *, with_q: bool):
+    ssp = ctx.ssp
+    rows = np.arange(ssp.n_states)
+    succ, prob = ssp.succ[rows, policy], ssp.prob[rows, policy]
+    Jw = np.where(ctx.finite, J, 0.0)
+    if with_q:
+        val, q = ctx.risk._value_and_worst_case(Jw[succ], prob)
+    else:
+        val, q = ctx.risk._value(Jw[succ], prob), None
+    TJ = ssp.cost[rows, policy] + val
+    TJ[ssp.is_goal] = 0.0
+    TJ[~ctx.finite] = 0.0
+    return TJ, q
+
+
+def _bellman(ctx: _Ctx, J: np.ndarray, current: np.ndarray | None = None):
+    Jw = np.where(ctx.finite, J, 0.0)
+    Q = _q(ctx.ssp, ctx.risk, Jw, ctx.allowed)
+    Q[~ctx.finite] = 0.0
+    pol = _greedy(Q, current)
+    return Q[np.arange(Q.shape[0]), pol], pol
+
+
+def _evaluate(ctx: _Ctx, policy: np.ndarray, J0: np.ndarray | None, tol: float, max_iter: int, n_sweeps: int = 50):
+    """Exact evaluation of a policy by Newton on distorted kernels.
+
+    Returns (J, n_iter, residuals, status, message); status is "optimal", "infinite" or
+    "max_iter".
+    """
+    ssp = ctx.ssp
+    residuals: list[float] = []
+    fallbacks = 0
+    if J0 is None:
+        rows = np.arange(ssp.n_states)
+        J, reason = _linear_solve(ctx, policy, ssp.prob[rows, policy])
+        if J is None:
+            return None, 0, residuals, "infinite", "the policy is improper even in expectation: " + reason
+    else:
+        J = np.where(ctx.finite, J0, 0.0)
+    unk = ctx.unknown
+    for it in range(1, max_iter + 1):
+        TJ, q = _policy_values(ctx, J, policy, with_q=True)
+        res = _rel_residual(J, TJ, unk)
+        residuals.append(res)
+        if res <= tol:
+            return J, it, residuals, "optimal", f"converged in {it} Newton step(s) ({fallbacks} fallback(s))"
+        Jn, reason = _linear_solve(ctx, policy, q)
+        if Jn is None:
+            costs_pos = bool(np.all(ssp.cost[np.flatnonzero(unk), policy[unk]] > 0))
+            if costs_pos and "improper" in reason:
+                return None, it, residuals, "infinite", "the policy's risk value is infinite: " + reason
+            # zero costs or round-off: value-iteration sweeps, then retry
+            fallbacks += 1
+            for _ in range(n_sweeps):
+                J, _ = _policy_values(ctx, J, policy, with_q=False)
+            continue
+        J = Jn
+    return J, max_iter, residuals, "max_iter", f"policy evaluation did not reach tol={tol:g} in {max_iter} steps"
+
+
+def _default_policy0(ctx: _Ctx, tol: float) -> np.ndarray:
+    """A proper starting policy: the risk-neutral optimum if robustly proper, else the
+    robust attractor's policy (proper by construction)."""
+    ssp, risk = ctx.ssp, ctx.risk
+    cert = ctx.cert if ctx.cert is not None else robust_certificate(ssp, risk, bound=False)
+    robust_pol = np.where(cert.policy >= 0, cert.policy, 0)
+    if isinstance(risk, Expectation):
+        return robust_pol
+    ectx = _Ctx(ssp, Expectation(), ctx.finite, ctx.allowed, None, ctx.t0)
+    e_cert = robust_certificate(ssp, Expectation(), bound=False)
+    pol = np.where(e_cert.policy >= 0, e_cert.policy, 0)
+    if ctx.allowed is not None:
+        pol = np.where(ctx.allowed[np.arange(ssp.n_states), pol], pol, robust_pol)
+    J, *_ = _pi_loop(ectx, pol, tol, 100, eval_iter=5)
+    if J is None:
+        return robust_pol
+    pol_e = _bellman(ectx, J)[1]
+    allowed = np.zeros((ssp.n_states, ssp.n_actions), dtype=bool)
+    allowed[np.arange(ssp.n_states), pol_e] = True
+    if ctx.allowed is not None:
+        allowed &= ctx.allowed
+    att = robust_attractor(ssp, risk, mode="some", allowed=allowed)
+    if np.all(att.layer_of[ctx.finite] >= 0):
+        return pol_e
+    return robust_pol
+
+
+def _pi_loop(ctx: _Ctx, policy: np.ndarray, tol: float, max_iter: int, eval_iter: int = 200):
+    policy = policy.copy()
+    J, _, _, status, msg = _evaluate(ctx, policy, None, tol * 1e-2, eval_iter)
+    if J is None:
+        return None, policy, 0, [], status, msg, 0
+    residuals, inner = [], 0
+    unk = ctx.unknown
+    for it in range(1, max_iter + 1):
+        TJ, new = _bellman(ctx, J, current=policy)
+        res = _rel_residual(J, TJ, unk)
+        residuals.append(res)
+        if res <= tol or np.array_equal(new, policy):
+            status = "optimal" if res <= tol else "stable_policy"
+            return J, policy, it, residuals, status, f"policy stable after {it} improvement(s)", inner
+        policy = new
+        J, n_in, _, _st, msg = _evaluate(ctx, policy, J, tol * 1e-2, eval_iter)
+        inner += n_in
+        if J is None:  # cannot happen for an improvement of a finite policy; be loud
+            raise SolverError(f"policy iteration produced a policy with infinite value: {msg}")
+    return (
+        J,
+        policy,
+        max_iter,
+        residuals,
+        "max_iter",
+        f"policy iteration did not converge in {max_iter} improvements",
+        inner,
+    )
+
+
+def _finish(ctx: _Ctx, J, policy, n_iter, residuals, method, status, message, tol, on_failure, **info) -> Solution:
+    converged = status == "optimal" or (status == "stable_policy")
+    if residuals and residuals[-1] > max(tol, 1e-6) and status == "stable_policy":
+        converged = False
+    ill = not bool(ctx.finite.all())
+    if ill:
+        converged = False
+        message = _illposed_message(ctx.ssp, ctx.risk, ctx.cert) + " Finite values were solved exactly. " + message
+        status = "ill_posed"
+    sol = Solution(
+        J=ctx.fill(J),
+        policy=np.asarray(policy, dtype=np.int64),
+        converged=converged,
+        n_iter=int(n_iter),
+        residuals=np.asarray(residuals, dtype=np.float64),
+        method=method,
+        risk=ctx.risk,
+        start=ctx.ssp.start,
+        message=message,
+        status=status,
+        wall_time=time.perf_counter() - ctx.t0,
+        info=info,
+    )
+    if not converged and not ill:
+        if on_failure == "raise" and status not in ("max_iter",):
+            raise SolverError(f"{method}: {message}")
+        warnings.warn(f"{method}: {message}", ConvergenceWarning, stacklevel=3)
+    return sol
+
+
+def _check_options(tol: float, max_iter: int) -> None:
+    if not (np.isfinite(tol) and tol > 0):
+        raise ValueError(f"tol must be a positive number, got {tol!r}")
+    if int(max_iter) < 1:
+        raise ValueError(f"max_iter must be >= 1, got {max_iter!r}")
+
+
+# --------------------------------------------------------------------------- public solvers
+def value_iteration(
+    ssp: SSP,
+    risk: RiskMeasure,
+    *,
+    J0=None,
+    tol: float = 1e-8,
+    max_iter: int = 100_000,
+    gauss_seidel: bool = False,
+    check_wellposed: bool = True,
+    on_failure: OnFailure = "raise",
+) -> Solution:
+    """Value iteration :math:`J^{k+1} = \\mathfrak D J^k` (Theorem 1(i)).
+
+    Parameters
+    ----------
+    ssp : SSP
+    risk : RiskMeasure
+    J0 : array_like of shape (n_states,), optional
+        Nonnegative starting point (default 0).
+    tol : float, optional
+        Stop when the relative sup-norm residual
+        :math:`\\|\\mathfrak D J - J\\|_\\infty / \\max(1, \\|\\mathfrak D J\\|_\\infty)` is below it.
+    max_iter : int, optional
+        Cap on the sweeps; reaching it gives ``converged=False`` and a
+        :class:`~ssprisk.ConvergenceWarning`, never a silent answer.
+    gauss_seidel : bool, optional
+        Update the states block by block in order of their distance to the goal (the
+        attractor layers), using the newest values at once. Usually needs far fewer sweeps.
+    check_wellposed : bool, optional
+        Decide finiteness with :func:`ssprisk.robust_certificate` first (default True).
+    on_failure : {"raise", "return"}
+        What to do when the values are infinite: raise :class:`~ssprisk.IllPosedError`,
+        or return a :class:`Solution` with ``converged=False``.
+
+    Returns
+    -------
+    Solution
+        ``residuals`` holds the residual of every sweep.
+    """
+    _check_options(tol, max_iter)
+    ctx = _make_ctx(ssp, risk, check_wellposed=check_wellposed, on_failure=on_failure)
+    J = np.zeros(ssp.n_states) if J0 is None else _check_J(ssp, J0, "J0", nonneg=True).copy()
+    J[ssp.is_goal] = 0.0
+    J = np.where(ctx.finite, J, 0.0)
+    unk = ctx.unknown
+    residuals = []
+    blocks = None
+    if gauss_seidel:
+        att = robust_attractor(ssp, Expectation(), mode="some")
+        order = np.argsort(np.where(att.layer_of >= 0, att.layer_of, np.iinfo(np.int64).max), kind="stable")
+        order = order[unk[order]]
+        lo = att.layer_of[order]
+        cuts = np.flatnonzero(np.diff(lo)) + 1
+        blocks = np.split(order, cuts)
+    status, msg = "max_iter", f"value iteration did not reach tol={tol:g} in {max_iter} sweeps"
+    policy = np.zeros(ssp.n_states, dtype=np.int64)
+    n = max_iter
+    for it in range(1, max_iter + 1):
+        if blocks is None:
+            TJ, policy = _bellman(ctx, J)
+            res = _rel_residual(J, TJ, unk)
+            J = TJ
+        else:
+            J_old = J.copy()
+            for b in blocks:
+                Qb = ssp.cost[b] + risk._value(J[ssp.succ[b]], ssp.prob[b])
+                if ctx.allowed is not None:
+                    Qb = np.where(ctx.allowed[b], Qb, np.inf)
+                J[b] = Qb.min(axis=1)
+            res = _rel_residual(J_old, J, unk)
+        residuals.append(res)
+        if res <= tol:
+            status, msg, n = "optimal", f"converged in {it} sweep(s)", it
+            break
+    _, policy = _bellman(ctx, J)
+    return _finish(ctx, J, policy, n, residuals, "vi", status, msg, tol, on_failure)
+
+
+def evaluate_policy(
+    ssp: SSP,
+    risk: RiskMeasure,
+    policy,
+    *,
+    J0=None,
+    tol: float = 1e-12,
+    max_iter: int = 200,
+    on_failure: OnFailure = "raise",
+) -> Solution:
+    """Exact evaluation of a stationary policy: the unique solution of :math:`J = \\mathfrak D_\\mu J` (Theorem 1(iii)).
+
+    Solved by the monotone Newton iteration on the worst-case kernels described in the module
+    docstring: at :math:`J_k` take :math:`q_k` = ``risk.worst_case`` at every state, then
+    solve :math:`(I - Q_k) J = c_\\mu` on the non-goal states. Coherence (positive
+    homogeneity) makes this linearization exact at :math:`J_k`.
+
+    Parameters
+    ----------
+    ssp : SSP
+    risk : RiskMeasure
+    policy : array_like of int, shape (n_states,)
+    J0 : array_like, optional
+        Starting point (default: the policy's risk-neutral value, a lower bound).
+    tol : float, optional
+        Tolerance on the relative residual of :math:`\\mathfrak D_\\mu`.
+    max_iter : int, optional
+    on_failure : {"raise", "return"}
+        An infinite policy value raises :class:`~ssprisk.IllPosedError`, or returns
+        ``J = inf`` with ``converged=False``.
+    """
+    _check_options(tol, max_iter)
+    pol = ssp.check_policy(policy)
+    if on_failure not in ("raise", "return"):
+        raise ValueError(f"on_failure must be 'raise' or 'return', got {on_failure!r}")
+    ctx = _make_ctx(ssp, risk, check_wellposed=False, on_failure=on_failure)
+    J0 = None if J0 is None else _check_J(ssp, J0, "J0", nonneg=True)
+    J, n, res, status, msg = _evaluate(ctx, pol, J0, tol, max_iter)
+    if status == "infinite":
+        if on_failure == "raise":
+            raise IllPosedError(f"policy evaluation under {risk.name}: {msg}")
+        return Solution(
+            J=np.where(ssp.is_goal, 0.0, np.inf),
+            policy=pol,
+            converged=False,
+            n_iter=n,
+            residuals=np.asarray(res),
+            method="evaluate",
+            risk=risk,
+            start=ssp.start,
+            message=msg,
+            status="ill_posed",
+            wall_time=time.perf_counter() - ctx.t0,
+        )
+    return _finish(ctx, J, pol, n, res, "evaluate", status, msg, tol, on_failure)
+
+
+def policy_iteration(
+    ssp: SSP,
+    risk: RiskMeasure,
+    *,
+    policy0=None,
+    tol: float = 1e-10,
+    max_iter: int = 200,
+    eval_max_iter: int = 200,
+    check_wellposed: bool = True,
+    on_failure: OnFailure = "raise",
+) -> Solution:
+    """Policy iteration: exact policy evaluation, then greedy improvement, until the policy is stable.
+
+    Parameters
+    ----------
+    ssp : SSP
+    risk : RiskMeasure
+    policy0 : array_like of int, optional
+        A proper starting policy. Default: the risk-neutral optimal policy if it is
+        robustly proper for ``risk``, else the robust attractor's policy. (Starting from
+        :math:`J = 0` with CVaR ties gives singular systems.)
+    tol : float, optional
+        Tolerance on the relative Bellman residual.
+    max_iter : int, optional
+        Cap on the improvements.
+    eval_max_iter : int, optional
+        Cap on the Newton steps of each evaluation.
+    check_wellposed, on_failure
+        As in :func:`value_iteration`.
+    """
+    _check_options(tol, max_iter)
+    ctx = _make_ctx(ssp, risk, check_wellposed=check_wellposed, on_failure=on_failure)
+    if policy0 is None:
+        pol0 = _default_policy0(ctx, tol)
+    else:
+        pol0 = ssp.check_policy(policy0)
+    J, pol, n, res, status, msg, inner = _pi_loop(ctx, pol0, tol, max_iter, eval_max_iter)
+    if J is None:
+        raise IllPosedError(f"policy iteration: the starting policy has an infinite value: {msg}")
+    return _finish(ctx, J, pol, n, res, "pi", status, msg, tol, on_failure, inner_iterations=inner)
+
+
+def newton(
+    ssp: SSP,
+    risk: RiskMeasure,
+    *,
+    policy0=None,
+    tol: float = 1e-10,
+    max_iter: int = 100,
+    n_sweeps: int = 20,
+    check_wellposed: bool = True,
+    on_failure: OnFailure = "raise",
+) -> Solution:
+    """Semismooth Newton on the Bellman equation :math:`J = \\mathfrak D J`.
+
+    At :math:`J_k`: the greedy policy :math:`\\mu_k` and its worst-case kernel :math:`Q_k`
+    give the Newton step :math:`(I - Q_k) J_{k+1} = c_{\\mu_k}`. The step is accepted when the
+    kernel is transient and the residual decreases; otherwise ``n_sweeps`` value-iteration
+    sweeps are taken from :math:`J_k` and Newton is retried. It starts from the exact value of
+    ``policy0`` (default as in :func:`policy_iteration`).
+
+    Returns
+    -------
+    Solution
+        ``info["fallbacks"]`` counts the rejected steps.
+    """
+    _check_options(tol, max_iter)
+    ctx = _make_ctx(ssp, risk, check_wellposed=check_wellposed, on_failure=on_failure)
+    pol = _default_policy0(ctx, tol) if policy0 is None else ssp.check_policy(policy0)
+    J, _, _, status, msg = _evaluate(ctx, pol, None, tol * 1e-2, 200)
+    if J is None:
+        raise IllPosedError(f"newton: the starting policy has an infinite value: {msg}")
+    unk = ctx.unknown
+    residuals: list[float] = []
+    fallbacks = 0
+    TJ, pol = _bellman(ctx, J, current=pol)
+    res = _rel_residual(J, TJ, unk)
+    status, msg, n = "max_iter", f"Newton did not reach tol={tol:g} in {max_iter} steps", max_iter
+    for it in range(1, max_iter + 1):
+        residuals.append(res)
+        if res <= tol:
+            status, msg, n = "optimal", f"converged in {it - 1} Newton step(s), {fallbacks} fallback(s)", it - 1
+            break
+        _, q = _policy_values(ctx, J, pol, with_q=True)
+        Jn, _reason = _linear_solve(ctx, pol, q)
+        accepted = False
+        if Jn is not None:
+            TJn, pol_n = _bellman(ctx, Jn, current=pol)
+            res_n = _rel_residual(Jn, TJn, unk)
+            if res_n < res:
+                J, TJ, pol, res, accepted = Jn, TJn, pol_n, res_n, True
+        if not accepted:
+            fallbacks += 1
+            for _ in range(n_sweeps):
+                J = TJ
+                TJ, pol = _bellman(ctx, J, current=pol)
+            res = _rel_residual(J, TJ, unk)
+    return _finish(ctx, J, pol, n, residuals, "newton", status, msg, tol, on_failure, fallbacks=fallbacks)
+
+
+METHODS = {"pi": policy_iteration, "vi": value_iteration, "newton": newton}
+
+
+def solve(ssp: SSP, risk: RiskMeasure, method: str = "pi", **options) -> Solution:
+    """Solve the risk-averse SSP :math:`J^* = \\mathfrak D J^*` with the chosen method.
+
+    Parameters
+    ----------
+    ssp : SSP
+    risk : RiskMeasure or str
+        A measure, or a spec such as ``"cvar:0.3"`` (see :func:`ssprisk.parse_risk`).
+    method : {"pi", "newton", "vi", "dcp"}
+        Policy iteration (default; exact and robust), semismooth Newton, value iteration, or
+        the difference-convex program of the paper's Proposition 3.
+    **options
+        Keyword options of the chosen solver.
+
+    Returns
+    -------
+    Solution
+
+    Examples
+    --------
+    >>> import numpy as np, ssprisk
+    >>> P = np.array([[[0.5, 0.5], [0.0, 1.0]]])
+    >>> ssp = ssprisk.SSP.from_dense(P, [[1.0], [0.0]], goal=1, start=0)
+    >>> round(ssprisk.solve(ssp, ssprisk.CVaR(0.7)).value_at(), 10)
+    3.5
+    """
+    from .risk import parse_risk
+
+    risk = parse_risk(risk)
+    if method == "dcp":
+        from .dcp import solve_dcp
+
+        return solve_dcp(ssp, risk, **options)
+    try:
+        fn = METHODS[method]
+    except KeyError:
+        raise ValueError(f"unknown method {method!r}; choose one of {sorted([*METHODS, 'dcp'])}") from None
+    return fn(ssp, risk, **options)

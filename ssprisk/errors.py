@@ -1,0 +1,47 @@
+"""Exceptions and warnings raised by ssprisk.
+
+Every error names what is wrong and where (which state, which action), so that a
+user can fix the model instead of guessing.
+"""
+
+from __future__ import annotations
+
+__all__ = ["InvalidSSPError", "IllPosedError", "SolverError", "ConvergenceWarning"]
+
+
+class InvalidSSPError(ValueError):
+    """The data given to :class:`ssprisk.SSP` do not define a transient SSP.
+
+    Raised at construction: a transition row that is not a probability vector,
+    a negative/NaN/infinite cost, a goal that is not absorbing or not cost-free,
+    an index out of range or arrays of inconsistent shapes.
+    """
+
+
+class IllPosedError(ValueError):
+    """The risk-averse values of the problem are infinite (the problem diverges).
+
+    Attributes
+    ----------
+    states : tuple of int
+        States from which no robustly proper policy exists (their value is
+        ``+inf``), when known.
+    certificate : object or None
+        The :class:`ssprisk.wellposed.RobustCertificate` behind the verdict.
+    """
+
+    def __init__(self, message: str, *, states=(), certificate=None):
+        super().__init__(message)
+        self.states = tuple(int(s) for s in states)
+        self.certificate = certificate
+
+
+class SolverError(RuntimeError):
+    """A numerical solver (a linear solve, cvxpy or dccp) failed to give an answer.
+
+    The message says what the solver reported (its status) and what to try.
+    """
+
+
+class ConvergenceWarning(UserWarning):
+    """An iterative method stopped before reaching its tolerance."""

@@ -1,0 +1,164 @@
+"""Tests of the transient SSP model and its validation (mdp.py)."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+import ssprisk
+from ssprisk import SSP, InvalidSSPError
+from ssprisk.examples import random_ssp
+
+
+def two_state_P():
+    # action 0: 0 -> {0: .5, 1: .5}; action 1: 0 -> 1 surely; goal 1 absorbing
+    return np.array([[[0.5, 0.5], [0.0, 1.0]], [[0.0, 1.0], [0.0, 1.0]]])
+
+
+def test_from_dense_roundtrip_and_properties():
+    P = two_state_P()
+    cost = np.array([[1.0, 3.0], [0.0, 0.0]])
+    ssp = SSP.from_dense(P, cost, goal=1, start=0)
+    assert (ssp.n_states, ssp.n_actions, ssp.goal, ssp.start) == (2, 2, 1, 0)
+    P2, c2 = ssp.to_dense()
+    np.testing.assert_array_equal(P2, P)
+    np.testing.assert_array_equal(c2, cost)
+    assert ssp.max_cost == 3.0
+    assert ssp.is_goal.tolist() == [False, True]
+    assert "n_states=2" in repr(ssp)
+
+
+def test_constructors_agree_on_random_ssp():
+    ssp = random_ssp(25, 3, 4, seed=0)
+    P, cost = ssp.to_dense()
+    a = SSP.from_dense(P, cost, ssp.goal, ssp.start)
+    b = SSP.from_sparse([sp.csr_array(P[k]) for k in range(P.shape[0])], cost, ssp.goal, ssp.start)
+    for other in (a, b):
+        np.testing.assert_array_equal(other.succ, ssp.succ)
+        np.testing.assert_array_equal(other.prob, ssp.prob)
+        np.testing.assert_array_equal(other.cost, ssp.cost)
+    for k, M in enumerate(ssp.to_sparse()):
+        np.testing.assert_allclose(M.toarray(), P[k])
+
+
+def test_duplicate_successors_are_merged():
+    succ = np.array([[[1, 1, 0]], [[1, 1, 1]]])
+    prob = np.array([[[0.25, 0.25, 0.5]], [[0.2, 0.3, 0.5]]])
+    ssp = SSP(succ, prob, [1.0, 0.0], goal=1, start=0)
+    assert ssp.n_successors == 2
+    P, _ = ssp.to_dense()
+    np.testing.assert_allclose(P[0], [[0.5, 0.5], [0.0, 1.0]])
+
+
+def test_state_costs_broadcast():
+    ssp = SSP.from_dense(two_state_P(), [2.0, 0.0], goal=1, start=0)
+    np.testing.assert_array_equal(ssp.cost, [[2.0, 2.0], [0.0, 0.0]])
+
+
+def test_goal_set():
+    P = np.zeros((1, 3, 3))
+    P[0, 0] = [0.0, 0.5, 0.5]
+    P[0, 1] = [0.0, 0.0, 1.0]  # goal 1 moves to goal 2: fine, the set is absorbing
+    P[0, 2] = [0.0, 0.0, 1.0]
+    ssp = SSP.from_dense(P, [1.0, 0.0, 0.0], goal=[2, 1], start=0)
+    assert ssp.goals.tolist() == [1, 2]
+    assert ssp.goal.tolist() == [1, 2]
+    assert ssprisk.solve(ssp, ssprisk.Expectation()).value_at() == pytest.approx(1.0)
+
+
+def test_arrays_are_read_only():
+    ssp = random_ssp(5, seed=1)
+    with pytest.raises(ValueError):
+        ssp.prob[0, 0, 0] = 1.0
+    with pytest.raises(ValueError):
+        ssp.cost[0, 0] = 1.0
+
+
+def test_transition_matrix_and_policy_kernel():
+    ssp = random_ssp(10, 2, 3, seed=2)
+    pol = np.ones(10, dtype=int)
+    M = ssp.transition_matrix(pol).toarray()
+    P, _ = ssp.to_dense()
+    np.testing.assert_allclose(M, P[1])
+    succ, prob = ssp.policy_kernel(pol)
+    assert succ.shape == prob.shape == (10, ssp.n_successors)
+
+
+# ----------------------------------------------------------------------------- validation
+def test_row_not_summing_to_one():
+    P = two_state_P()
+    P[1, 0] = [0.0, 0.9]
+    with pytest.raises(InvalidSSPError, match=r"state 0, action 1 sums to 0\.9"):
+        SSP.from_dense(P, [1.0, 0.0], goal=1, start=0)
+
+
+def test_negative_probability():
+    P = two_state_P()
+    P[0, 0] = [1.5, -0.5]
+    with pytest.raises(InvalidSSPError, match=r"T\(1 \| 0, 0\) = -0.5 is negative"):
+        SSP.from_dense(P, [1.0, 0.0], goal=1, start=0)
+
+
+def test_nan_probability():
+    P = two_state_P()
+    P[0, 0, 0] = np.nan
+    with pytest.raises(InvalidSSPError, match="state 0, action 0 contain NaN"):
+        SSP.from_dense(P, [1.0, 0.0], goal=1, start=0)
+
+
+def test_inf_probability_in_successor_layout():
+    with pytest.raises(InvalidSSPError, match="NaN or inf"):
+        SSP([[[0, 1]], [[1, 1]]], [[[np.inf, 0.0]], [[1.0, 0.0]]], [1.0, 0.0], goal=1, start=0)
+
+
+@pytest.mark.parametrize("bad", [-1.0, np.nan, np.inf])
+def test_bad_costs(bad):
+    with pytest.raises(InvalidSSPError, match=r"cost c\(0, 1\)"):
+        SSP.from_dense(two_state_P(), [[1.0, bad], [0.0, 0.0]], goal=1, start=0)
+
+
+def test_goal_not_absorbing():
+    P = two_state_P()
+    P[1, 1] = [0.3, 0.7]
+    with pytest.raises(InvalidSSPError, match="goal state 1 is not absorbing: under action 1"):
+        SSP.from_dense(P, [1.0, 0.0], goal=1, start=0)
+
+
+def test_goal_not_cost_free():
+    with pytest.raises(InvalidSSPError, match=r"goal state 1 is not cost-free: c\(1, 0\) = 2"):
+        SSP.from_dense(two_state_P(), [[1.0, 1.0], [2.0, 0.0]], goal=1, start=0)
+
+
+def test_indices_out_of_range():
+    with pytest.raises(InvalidSSPError, match="successor index 5 of state 0, action 0 is out of range"):
+        SSP([[[5]], [[1]]], [[[1.0]], [[1.0]]], [1.0, 0.0], goal=1, start=0)
+    with pytest.raises(InvalidSSPError, match="goal state 7 is out of range"):
+        SSP.from_dense(two_state_P(), [1.0, 0.0], goal=7, start=0)
+    with pytest.raises(InvalidSSPError, match="start state 2 is out of range"):
+        SSP.from_dense(two_state_P(), [1.0, 0.0], goal=1, start=2)
+    with pytest.raises(InvalidSSPError, match="start state must be an integer"):
+        SSP.from_dense(two_state_P(), [1.0, 0.0], goal=1, start=0.5)
+
+
+def test_shape_mismatches():
+    with pytest.raises(InvalidSSPError, match="cost has shape"):
+        SSP.from_dense(two_state_P(), np.zeros((2, 3)), goal=1, start=0)
+    with pytest.raises(InvalidSSPError, match="state costs have length 3"):
+        SSP.from_dense(two_state_P(), np.zeros(3), goal=1, start=0)
+    with pytest.raises(InvalidSSPError, match=r"P must have shape \(n_actions, n_states, n_states\)"):
+        SSP.from_dense(np.ones((2, 2, 3)) / 3, [1.0, 0.0], goal=1, start=0)
+    with pytest.raises(InvalidSSPError, match="prob has shape"):
+        SSP(np.zeros((2, 1, 2), int), np.ones((2, 1, 1)), [1.0, 0.0], goal=1, start=0)
+    with pytest.raises(InvalidSSPError, match=r"P\[1\] has shape"):
+        SSP.from_sparse([sp.eye_array(2), sp.eye_array(3)], [1.0, 0.0], goal=1, start=0)
+
+
+def test_invalid_ssp_error_is_value_error():
+    assert issubclass(InvalidSSPError, ValueError)
+
+
+def test_bad_policy():
+    ssp = random_ssp(5, 2, seed=3)
+    with pytest.raises(ValueError, match=r"policy\[2\] = 4"):
+        ssp.check_policy([0, 0, 4, 0, 0])
+    with pytest.raises(ValueError, match="shape"):
+        ssp.check_policy([0, 0])

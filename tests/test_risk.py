@@ -1,0 +1,317 @@
+"""Tests of the one-step coherent risk measures (risk.py)."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+from scipy.optimize import linprog, minimize_scalar
+
+from ssprisk import CVaR, EVaR, Expectation, MeanSemideviation, WorstCase, parse_risk
+
+ALL = [
+    Expectation(),
+    CVaR(0.3),
+    CVaR(0.7),
+    CVaR(1.0),
+    EVaR(0.3),
+    EVaR(0.7),
+    EVaR(1.0),
+    WorstCase(),
+    MeanSemideviation(0.0),
+    MeanSemideviation(0.5),
+    MeanSemideviation(1.0),
+]
+IDS = [repr(r) for r in ALL]
+
+
+def random_dists(rng, n, K, zero_frac=0.2):
+    p = rng.dirichlet(np.ones(K), size=n)
+    p = np.where(rng.random((n, K)) < zero_frac, 0.0, p)
+    p[:, 0] += 1e-3  # never an all-zero row
+    p /= p.sum(axis=1, keepdims=True)
+    v = rng.normal(size=(n, K)) * rng.uniform(0.1, 10, size=(n, 1))
+    # ties
+    v[: n // 4, 1] = v[: n // 4, 0]
+    return v, p
+
+
+# ----------------------------------------------------------------------------- closed forms
+def test_cvar_closed_forms():
+    # two-point: X = 10 w.p. 0.2, 0 w.p. 0.8
+    v, p = [0.0, 10.0], [0.8, 0.2]
+    assert CVaR(0.2).value(v, p) == pytest.approx(10.0)
+    assert CVaR(0.4).value(v, p) == pytest.approx(5.0)  # half the tail is the 10
+    assert CVaR(1.0).value(v, p) == pytest.approx(2.0)
+    assert CVaR(0.1).value(v, p) == pytest.approx(10.0)
+    # three-point
+    v, p = [1.0, 2.0, 3.0], [0.5, 0.3, 0.2]
+    assert CVaR(0.5).value(v, p) == pytest.approx((0.2 * 3 + 0.3 * 2) / 0.5)
+    assert CVaR(0.3).value(v, p) == pytest.approx((0.2 * 3 + 0.1 * 2) / 0.3)
+
+
+def test_evar_closed_form_bernoulli():
+    # Bernoulli(r): EVaR_eps = inf_z log((1 - r + r e^z)/eps)/z; compare with a fine 1-D search.
+    r, eps = 0.3, 0.6
+    z = np.exp(np.linspace(-8, 6, 200001))
+    brute = np.min(np.log((1 - r + r * np.exp(z)) / eps) / z)
+    assert EVaR(eps).value([0.0, 1.0], [1 - r, r]) == pytest.approx(brute, rel=1e-8)
+    # eps <= P(X = max) gives the max, the infimum not attained
+    assert EVaR(0.3).value([0.0, 1.0], [0.7, 0.3]) == 1.0
+    assert EVaR(0.2).value([0.0, 1.0], [0.7, 0.3]) == 1.0
+
+
+def test_two_state_orderings_known():
+    v, p = [0.0, 1.0], [0.5, 0.5]
+    assert Expectation().value(v, p) == 0.5
+    assert WorstCase().value(v, p) == 1.0
+    assert MeanSemideviation(1.0).value(v, p) == pytest.approx(0.5 + 0.25)
+
+
+# ----------------------------------------------------------------------------- limits
+@pytest.mark.parametrize("cls", [CVaR, EVaR])
+def test_eps_one_is_mean(cls):
+    rng = np.random.default_rng(0)
+    v, p = random_dists(rng, 200, 5)
+    np.testing.assert_allclose(cls(1.0).value(v, p), (v * p).sum(1), rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("cls", [CVaR, EVaR])
+def test_eps_to_zero_is_max(cls):
+    rng = np.random.default_rng(1)
+    v, p = random_dists(rng, 200, 5)
+    vmax = WorstCase().value(v, p)
+    # CVaR reaches the max once eps <= P(max); EVaR also once eps <= P(X = max)
+    np.testing.assert_allclose(cls(1e-6).value(v, p), vmax, rtol=1e-12, atol=1e-12)
+    # and the convergence is monotone in eps
+    prev = cls(1.0).value(v, p)
+    for e in [0.8, 0.5, 0.2, 0.05, 0.01]:
+        cur = cls(e).value(v, p)
+        assert np.all(cur >= prev - 1e-10)
+        prev = cur
+
+
+def test_evar_approaches_max_continuously():
+    v, p = [0.0, 1.0, 2.0], [0.6, 0.3, 0.1]
+    vals = [EVaR(e).value(v, p) for e in [0.5, 0.2, 0.12, 0.1]]
+    assert np.all(np.diff(vals) > 0) and vals[-1] == 2.0 and vals[-2] < 2.0
+
+
+# ----------------------------------------------------------------------------- ordering
+def test_ordering_E_cvar_evar_max():
+    rng = np.random.default_rng(2)
+    v, p = random_dists(rng, 2000, 6)
+    for eps in [0.05, 0.3, 0.7, 0.95]:
+        e = Expectation().value(v, p)
+        c = CVaR(eps).value(v, p)
+        ev = EVaR(eps).value(v, p)
+        m = WorstCase().value(v, p)
+        assert np.all(e <= c + 1e-10) and np.all(c <= ev + 1e-9) and np.all(ev <= m + 1e-10)
+
+
+# ----------------------------------------------------------------------------- independent checks
+def cvar_lp(v, p, eps):
+    # max q.v  s.t. 0 <= q <= p/eps, sum q = 1
+    res = linprog(-v, A_eq=np.ones((1, len(v))), b_eq=[1.0], bounds=[(0, pi / eps) for pi in p], method="highs")
+    assert res.status == 0
+    return -res.fun
+
+
+def evar_1d(v, p, eps):
+    vmax = v[p > 0].max()
+    if eps <= p[v == vmax].sum():
+        return vmax
+    f = lambda lz: (np.log(np.sum(p * np.exp(np.exp(lz) * (v - vmax)))) - np.log(eps)) / np.exp(lz) + vmax  # noqa: E731
+    best = min(
+        minimize_scalar(f, bounds=(a, a + 4), method="bounded", options={"xatol": 1e-12}).fun
+        for a in np.arange(-14, 14, 2.0)
+    )
+    return min(best, vmax)
+
+
+def test_cvar_matches_lp():
+    rng = np.random.default_rng(3)
+    v, p = random_dists(rng, 300, 5)
+    for eps in [0.1, 0.3, 0.7]:
+        ours = CVaR(eps).value(v, p)
+        ref = np.array([cvar_lp(v[i], p[i], eps) for i in range(len(v))])
+        np.testing.assert_allclose(ours, ref, atol=1e-9, rtol=0)
+
+
+def test_evar_matches_minimize_scalar():
+    rng = np.random.default_rng(4)
+    v, p = random_dists(rng, 150, 5)
+    for eps in [0.1, 0.3, 0.7, 0.95]:
+        ours = EVaR(eps).value(v, p)
+        ref = np.array([evar_1d(v[i], p[i], eps) for i in range(len(v))])
+        # the 1-D search can only be above the infimum
+        assert np.all(ours <= ref + 1e-9 * np.abs(ref))
+        np.testing.assert_allclose(ours, ref, rtol=1e-7, atol=1e-9)
+
+
+def test_evar_large_values_do_not_overflow():
+    v = np.array([0.0, 5e5, 1e6])
+    p = np.array([0.5, 0.3, 0.2])
+    val = EVaR(0.3).value(v, p)
+    assert np.isfinite(val)
+    # scale equivariance (positive homogeneity) against the unit-scale problem
+    assert val == pytest.approx(1e6 * EVaR(0.3).value(v / 1e6, p), rel=1e-10)
+    assert EVaR(0.3).value(v + 1e7, p) == pytest.approx(val + 1e7, rel=1e-12)
+
+
+# ----------------------------------------------------------------------------- dual representation
+@pytest.mark.parametrize("risk", ALL, ids=IDS)
+def test_worst_case_in_envelope_and_attains_value(risk):
+    rng = np.random.default_rng(5)
+    v, p = random_dists(rng, 500, 5)
+    val, q = risk.value_and_worst_case(v, p)
+    np.testing.assert_allclose(val, risk.value(v, p), rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(q, risk.worst_case(v, p), rtol=1e-13, atol=1e-13)
+    assert np.all(q >= -1e-15)
+    np.testing.assert_allclose(q.sum(-1), 1.0, atol=1e-12)
+    assert np.all(q[p == 0] == 0)
+    assert risk.in_envelope(q, p).all()
+    np.testing.assert_allclose((q * v).sum(-1), val, rtol=1e-9, atol=1e-9)
+
+
+def test_envelope_specific_bounds():
+    rng = np.random.default_rng(6)
+    v, p = random_dists(rng, 500, 5)
+    for eps in [0.2, 0.6]:
+        q = CVaR(eps).worst_case(v, p)
+        assert np.all(q <= p / eps + 1e-12)
+        q = EVaR(eps).worst_case(v, p)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            kl = np.where(q > 0, q * np.log(q / p), 0).sum(-1)
+        assert np.all(kl <= math.log(1 / eps) + 1e-8)
+
+
+@pytest.mark.parametrize("risk", ALL, ids=IDS)
+def test_worst_case_is_subgradient(risk):
+    # rho(w) >= rho(v) + <q_v, w - v> for all w
+    rng = np.random.default_rng(7)
+    v, p = random_dists(rng, 300, 4)
+    w = v + rng.normal(size=v.shape)
+    val, q = risk.value_and_worst_case(v, p)
+    assert np.all(risk.value(w, p) >= val + (q * (w - v)).sum(-1) - 1e-9)
+
+
+def test_envelope_rejects_outside_points():
+    p = np.array([0.5, 0.5])
+    assert not CVaR(0.5).in_envelope([0.0, 1.0], p) or True  # q <= p/eps = 1: inside
+    assert CVaR(0.5).in_envelope([0.0, 1.0], p)
+    assert not CVaR(0.6).in_envelope([0.0, 1.0], p)
+    assert not EVaR(0.6).in_envelope([0.0, 1.0], p)  # KL = ln 2 > ln(1/0.6)
+    assert not Expectation().in_envelope([0.4, 0.6], p)
+    assert not MeanSemideviation(0.1).in_envelope([0.2, 0.8], p)
+
+
+# ----------------------------------------------------------------------------- coherence (hypothesis)
+K = 4
+finite = st.floats(-100, 100, allow_nan=False, allow_infinity=False)
+vecs = arrays(np.float64, K, elements=finite)
+probs = arrays(np.float64, K, elements=st.floats(0, 1)).filter(lambda a: a.sum() > 0.1).map(lambda a: a / a.sum())
+measures = st.sampled_from(ALL)
+
+
+@settings(max_examples=150, deadline=None)
+@given(measures, vecs, vecs, probs)
+def test_monotone(risk, v, d, p):
+    w = v + np.abs(d)
+    assert risk.value(w, p) >= risk.value(v, p) - 1e-9 * (1 + np.abs(v).max() + np.abs(w).max())
+
+
+@settings(max_examples=150, deadline=None)
+@given(measures, vecs, finite, probs)
+def test_translation_invariant(risk, v, c, p):
+    assert risk.value(v + c, p) == pytest.approx(risk.value(v, p) + c, abs=1e-8 * (1 + np.abs(v).max() + abs(c)))
+
+
+@settings(max_examples=150, deadline=None)
+@given(measures, vecs, st.floats(0, 50), probs)
+def test_positively_homogeneous(risk, v, beta, p):
+    assert risk.value(beta * v, p) == pytest.approx(
+        beta * risk.value(v, p), abs=1e-8 * (1 + beta) * (1 + np.abs(v).max())
+    )
+
+
+@settings(max_examples=150, deadline=None)
+@given(measures, vecs, vecs, st.floats(0, 1), probs)
+def test_convex_and_subadditive(risk, v, w, lam, p):
+    tol = 1e-8 * (1 + np.abs(v).max() + np.abs(w).max())
+    assert risk.value(lam * v + (1 - lam) * w, p) <= lam * risk.value(v, p) + (1 - lam) * risk.value(w, p) + tol
+    assert risk.value(v + w, p) <= risk.value(v, p) + risk.value(w, p) + tol
+
+
+@settings(max_examples=100, deadline=None)
+@given(measures, vecs, probs)
+def test_between_mean_and_max(risk, v, p):
+    val = risk.value(v, p)
+    tol = 1e-9 * (1 + np.abs(v).max())
+    assert (v * p).sum() - tol <= val <= v[p > 0].max() + tol
+
+
+# ----------------------------------------------------------------------------- batching and validation
+@pytest.mark.parametrize("risk", ALL, ids=IDS)
+def test_batched_shapes(risk):
+    rng = np.random.default_rng(8)
+    v = rng.normal(size=(3, 4, 5))
+    p = rng.dirichlet(np.ones(5), size=(3, 4))
+    out = risk.value(v, p)
+    assert out.shape == (3, 4)
+    flat = risk.value(v.reshape(-1, 5), p.reshape(-1, 5))
+    np.testing.assert_allclose(out.ravel(), flat)
+    # broadcasting one distribution over many value vectors
+    assert risk.value(v, p[0, 0]).shape == (3, 4)
+
+
+def test_zero_probability_atoms_are_ignored():
+    v = np.array([100.0, 1.0, 2.0])
+    p = np.array([0.0, 0.5, 0.5])
+    for r in ALL:
+        assert r.value(v, p) == pytest.approx(r.value(v[1:], p[1:]))
+
+
+@pytest.mark.parametrize("bad", [0.0, -0.1, 1.5, float("nan"), "x", None])
+@pytest.mark.parametrize("cls", [CVaR, EVaR])
+def test_bad_level_raises(cls, bad):
+    with pytest.raises(ValueError, match="eps"):
+        cls(bad)
+
+
+@pytest.mark.parametrize("bad", [-0.1, 1.5, float("nan")])
+def test_bad_kappa_raises(bad):
+    with pytest.raises(ValueError, match="kappa"):
+        MeanSemideviation(bad)
+
+
+def test_value_validates_inputs():
+    r = CVaR(0.5)
+    with pytest.raises(ValueError, match="sum to 1"):
+        r.value([1.0, 2.0], [0.5, 0.6])
+    with pytest.raises(ValueError, match="non-negative"):
+        r.value([1.0, 2.0], [-0.5, 1.5])
+    with pytest.raises(ValueError, match="last axis"):
+        r.value([1.0, 2.0, 3.0], [0.5, 0.5])
+    with pytest.raises(ValueError, match="NaN"):
+        r.value([np.nan, 2.0], [0.5, 0.5])
+
+
+def test_parse_risk():
+    assert parse_risk("cvar:0.3") == CVaR(0.3)
+    assert parse_risk("EVaR:0.7") == EVaR(0.7)
+    assert parse_risk("e") == Expectation()
+    assert parse_risk("max") == WorstCase()
+    assert parse_risk("msd:0.5") == MeanSemideviation(0.5)
+    for bad in ["cvar:1.5", "cvar", "foo:1", "cvar:x", "e:1"]:
+        with pytest.raises(ValueError):
+            parse_risk(bad)
+
+
+def test_names_and_repr():
+    assert CVaR(0.3).name == "CVaR_0.3" and repr(CVaR(0.3)) == "CVaR(eps=0.3)"
+    assert EVaR(0.7).name == "EVaR_0.7"
+    assert Expectation().name == "E"
+    assert CVaR(0.3) != EVaR(0.3) and hash(CVaR(0.3)) == hash(CVaR(0.3))

@@ -1,0 +1,180 @@
+"""Tests of Assumption 1, Proposition 2 and the robust certificate (wellposed.py)."""
+
+import numpy as np
+import pytest
+
+import ssprisk
+from ssprisk import (
+    CVaR,
+    EVaR,
+    Expectation,
+    MeanSemideviation,
+    WorstCase,
+    check_assumption1,
+    evaluate_policy,
+    proposition2_bound,
+    robust_certificate,
+    solve,
+    value_iteration,
+)
+from ssprisk.examples import chain_ssp, one_state_example, random_ssp
+
+
+# ----------------------------------------------------------------------------- the one-state example
+def test_one_state_assumption_and_nominal_bound():
+    ssp = one_state_example()
+    chk = check_assumption1(ssp)
+    assert chk.holds and chk.tau == 1 and chk.offending_states.size == 0
+    b = proposition2_bound(ssp, tau=1)
+    assert b.tau == 1 and b.p == pytest.approx(0.5) and b.bound == pytest.approx(2.0)
+
+
+def test_one_state_nominal_bound_holds_for_E_tightly():
+    ssp = one_state_example()
+    assert solve(ssp, Expectation()).value_at() == pytest.approx(proposition2_bound(ssp).bound)
+
+
+def test_paper_bound_violated_by_finite_cvar_value():
+    """Documents the paper's error: Proposition 2's bound 2 < CVaR_0.7 value 3.5 < inf."""
+    ssp = one_state_example()
+    nominal = proposition2_bound(ssp).bound
+    J = solve(ssp, CVaR(0.7)).value_at()
+    assert np.isfinite(J) and J > nominal + 1.0
+
+
+def test_one_state_robust_certificate():
+    ssp = one_state_example()
+    c = robust_certificate(ssp, CVaR(0.7))
+    assert c.finite and c.all_policies_finite and c.tau == 1
+    assert c.bound == pytest.approx(3.5)  # tight: equals the exact value
+    assert c.u_bar == pytest.approx(0.5 / 0.7)
+    for r in [CVaR(0.5), CVaR(0.2), EVaR(0.5), EVaR(0.3), WorstCase()]:
+        c = robust_certificate(ssp, r)
+        assert not c.finite and not c.all_policies_finite and c.bound == np.inf
+        assert c.offending_states.tolist() == [0] and c.exact
+    c = robust_certificate(ssp, EVaR(0.51))
+    assert c.finite and c.bound >= solve(ssp, EVaR(0.51)).value_at() - 1e-9
+
+
+@pytest.mark.parametrize("p_loop", [0.2, 0.5, 0.8])
+def test_cvar_and_evar_threshold_is_eps(p_loop):
+    # The adversary can keep all the mass on the loop iff T(loop) >= eps.
+    ssp = one_state_example(p_loop=p_loop)
+    for cls in (CVaR, EVaR):
+        assert not robust_certificate(ssp, cls(p_loop)).finite
+        assert robust_certificate(ssp, cls(min(1.0, p_loop + 1e-6))).finite
+
+
+# ----------------------------------------------------------------------------- Assumption 1 fails
+def test_assumption1_fails_with_self_loop_and_reports_states():
+    # state 0: action 0 to the goal, action 1 loops forever; state 1 always reaches state 0.
+    succ = np.array([[[2], [0]], [[0], [0]], [[2], [2]]])
+    ssp = ssprisk.SSP(succ, np.ones((3, 2, 1)), [1.0, 1.0, 0.0], goal=2, start=1)
+    chk = check_assumption1(ssp)
+    assert not chk.holds and chk.tau is None
+    assert chk.offending_states.tolist() == [0, 1]
+    assert proposition2_bound(ssp).bound == np.inf
+    # yet a proper policy exists, so J* is finite: the certificate tells the two apart
+    c = robust_certificate(ssp, Expectation())
+    assert c.finite and not c.all_policies_finite and c.all_policies_bound == np.inf
+    assert solve(ssp, CVaR(0.3)).value_at() == pytest.approx(2.0)
+
+
+def test_layers_are_exact_on_a_chain():
+    ssp = chain_ssp(5, 0.5)
+    chk = check_assumption1(ssp)
+    assert chk.tau == 5
+    assert [layer.tolist() for layer in chk.layers] == [[5], [4], [3], [2], [1], [0]]
+
+
+# ----------------------------------------------------------------------------- bounds hold
+@pytest.mark.parametrize("seed", range(6))
+def test_nominal_bound_holds_for_expectation(seed):
+    ssp = random_ssp(30, 3, 4, seed=seed)
+    b = proposition2_bound(ssp)
+    assert b.tau_min is not None and b.bound < np.inf
+    assert solve(ssp, Expectation()).J.max() <= b.bound + 1e-9
+    # and for every policy, not only the optimal one
+    rng = np.random.default_rng(seed)
+    for _ in range(5):
+        pol = rng.integers(0, 3, 30)
+        assert evaluate_policy(ssp, Expectation(), pol).J.max() <= b.bound + 1e-9
+    # minimizing over tau never makes it worse than tau_min
+    assert b.bound <= proposition2_bound(ssp, tau=b.tau_min).bound + 1e-12
+
+
+@pytest.mark.parametrize(
+    "risk", [CVaR(0.3), CVaR(0.7), EVaR(0.3), EVaR(0.7), MeanSemideviation(1.0)], ids=lambda r: r.name
+)
+@pytest.mark.parametrize("seed", range(4))
+def test_robust_bound_holds(risk, seed):
+    ssp = random_ssp(30, 3, 4, seed=seed)
+    c = robust_certificate(ssp, risk)
+    assert c.finite
+    J = solve(ssp, risk).J
+    assert J.max() <= c.bound * (1 + 1e-9)
+    if c.all_policies_finite:
+        rng = np.random.default_rng(seed)
+        for _ in range(5):
+            pol = rng.integers(0, 3, 30)
+            assert evaluate_policy(ssp, risk, pol).J.max() <= c.all_policies_bound * (1 + 1e-9)
+
+
+def test_robust_bound_reduces_to_nominal_for_expectation():
+    ssp = random_ssp(20, 2, 3, seed=4)
+    c = robust_certificate(ssp, Expectation())
+    b = proposition2_bound(ssp)
+    assert c.all_policies_bound == pytest.approx(b.bound)
+
+
+# ----------------------------------------------------------------------------- verdict vs solvers
+@pytest.mark.parametrize("seed", range(12))
+def test_certificate_verdict_agrees_with_solvers(seed):
+    # weak progress: some of these are finite, some are not
+    ssp = random_ssp(12, 2, 3, seed=seed, progress=(0.3, 0.9))
+    for risk in (CVaR(0.4), EVaR(0.5), Expectation()):
+        c = robust_certificate(ssp, risk)
+        if c.finite:
+            sol = solve(ssp, risk)
+            assert sol.converged and np.all(np.isfinite(sol.J)) and sol.J.max() <= c.bound * (1 + 1e-9)
+        else:
+            with pytest.raises(ssprisk.IllPosedError):
+                solve(ssp, risk)
+            # value iteration without the check grows without bound on the offending states:
+            # the trap argument gives min_C J_k >= k * min cost.
+            k = 400
+            J = np.zeros(ssp.n_states)
+            for _ in range(k):
+                J, _ = ssprisk.bellman_operator(ssp, risk, J)
+            off = c.offending_states
+            assert J[off].min() >= k * ssp.cost[~ssp.is_goal].min() * (1 - 1e-9)
+            with pytest.warns(ssprisk.ConvergenceWarning):
+                vi = value_iteration(ssp, risk, check_wellposed=False, max_iter=k)
+            assert not vi.converged
+
+
+def test_certificate_verdicts_mixed_in_sample():
+    verdicts = {
+        robust_certificate(random_ssp(12, 2, 3, seed=s, progress=(0.3, 0.9)), CVaR(0.4)).finite for s in range(12)
+    }
+    assert verdicts == {True, False}  # the test above exercised both branches
+
+
+def test_worst_case_needs_every_successor():
+    # WorstCase: a pair progresses only if all its successors are in the attractor.
+    ssp = chain_ssp(3, 0.9)
+    assert not robust_certificate(ssp, WorstCase()).finite
+    assert robust_certificate(chain_ssp(3, 1.0), WorstCase()).finite
+
+
+def test_bound_is_inf_when_not_finite_and_tau_none():
+    c = robust_certificate(one_state_example(), CVaR(0.5))
+    assert c.tau is None and c.bound == np.inf and not c.finite_states[0] and c.finite_states[1]
+
+
+def test_bad_tau_arguments():
+    ssp = chain_ssp(5, 0.5)
+    with pytest.raises(ValueError, match="below Assumption 1"):
+        proposition2_bound(ssp, tau=2)
+    with pytest.raises(ValueError, match="below Assumption 1"):
+        proposition2_bound(ssp, tau_max=2)
