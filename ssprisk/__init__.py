@@ -22,6 +22,8 @@ from .bellman import (
 from .errors import ConvergenceWarning, IllPosedError, InvalidSSPError, SolverError
 from .mdp import SSP
 from .risk import CVaR, EVaR, Expectation, MeanSemideviation, RiskMeasure, WorstCase, parse_risk
+from .rover import RoverGrid, paper_grid
+from .simulate import MonteCarloResult, exact_failure_probability, simulate
 from .wellposed import (
     AssumptionCheck,
     Attractor,
@@ -34,6 +36,26 @@ from .wellposed import (
 )
 
 __version__ = "0.1.0"
+
+# cvxpy/dccp and pandas are slow to import: load the DCP and experiment modules on first use.
+_LAZY = {
+    "solve_dcp": "dcp",
+    "build_dcp": "dcp",
+    "DCProgram": "dcp",
+    "table1": "experiments",
+    "sensitivity": "experiments",
+    "paper_claims": "experiments",
+    "paper_table": "experiments",
+}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module 'ssprisk' has no attribute {name!r}")
+
 
 __all__ = [
     "SSP",
@@ -63,6 +85,18 @@ __all__ = [
     "Prop2Bound",
     "RobustCertificate",
     "Attractor",
+    "RoverGrid",
+    "paper_grid",
+    "simulate",
+    "exact_failure_probability",
+    "MonteCarloResult",
+    "solve_dcp",
+    "build_dcp",
+    "DCProgram",
+    "table1",
+    "sensitivity",
+    "paper_claims",
+    "paper_table",
     "InvalidSSPError",
     "IllPosedError",
     "SolverError",

@@ -1,0 +1,245 @@
+r"""The paper's Table 1, reproduced, and the sensitivity to the unknown slip probability.
+
+:func:`table1` rebuilds the 15 rows of Table 1 (three grids times E, CVaR_0.7, CVaR_0.3,
+EVaR_0.7, EVaR_0.3) with our exact solver, the two DCP formulations, the robust
+certificate and the Monte Carlo robustness test, next to the paper's numbers (kept in
+``ssprisk/data/table1_paper.csv``). :func:`paper_claims` checks the paper's qualitative
+claims on our numbers and reports each as true or false. :func:`sensitivity` shows how the
+values and failure rates depend on the slip probability, which the paper's missing Figure 2
+would have fixed; we do not tune it.
+"""
+
+from __future__ import annotations
+
+import time
+from importlib.resources import files
+
+import numpy as np
+import pandas as pd
+
+from .bellman import solve
+from .errors import IllPosedError, SolverError
+from .risk import CVaR, EVaR, Expectation, RiskMeasure
+from .rover import PAPER_SIZES, RoverGrid, paper_grid
+from .simulate import simulate
+from .wellposed import robust_certificate
+
+__all__ = ["PAPER_RISKS", "paper_table", "table1", "paper_claims", "sensitivity", "table1_markdown"]
+
+#: The five risk measures of Table 1, in the paper's order.
+PAPER_RISKS: tuple[RiskMeasure, ...] = (Expectation(), CVaR(0.7), CVaR(0.3), EVaR(0.7), EVaR(0.3))
+
+#: Grid sizes on which the exact EVaR DCP (one conic problem per pair and iteration) runs by default.
+EXACT_EVAR_DCP_MAX_STATES = 20
+
+
+def paper_table() -> pd.DataFrame:
+    """The paper's Table 1 as a DataFrame.
+
+    Columns ``M, N, risk, J_paper, time_paper_s, n_uncertain, failure_rate_paper``.
+    """
+    with files("ssprisk.data").joinpath("table1_paper.csv").open() as fh:
+        return pd.read_csv(fh)
+
+
+def _dcp_cell(grid: RoverGrid, risk: RiskMeasure, formulation: str) -> tuple[float, str, float]:
+    from .dcp import solve_dcp
+
+    if formulation == "exact" and isinstance(risk, EVaR) and risk.eps < 1 and grid.n_states > EXACT_EVAR_DCP_MAX_STATES:
+        return np.nan, "skipped (exact EVaR DCP is one conic solve per pair; see notebook 04)", np.nan
+    try:
+        sol = solve_dcp(grid.ssp, risk, formulation=formulation)
+    except (SolverError, IllPosedError) as exc:
+        return np.nan, f"failed: {exc}"[:120], np.nan
+    status = sol.status + (" (at bound U)" if sol.info.get("at_bound") else "")
+    return sol.value_at(), status, sol.wall_time
+
+
+def table1(
+    *,
+    runs: int = 10_000,
+    paper_runs: int = 100,
+    include_dcp: bool = True,
+    seed: int = 2021,
+    slip: float = 0.1,
+    slip_model: str = "uniform",
+    sizes=PAPER_SIZES,
+    risks=PAPER_RISKS,
+) -> pd.DataFrame:
+    """Reproduce Table 1.
+
+    Parameters
+    ----------
+    runs : int, optional
+        Monte Carlo runs for the headline failure rate (default 10,000).
+    paper_runs : int, optional
+        Runs of the paper-sized test (default 100, as in the paper).
+    include_dcp : bool, optional
+        Also solve both DCP formulations (default True).
+    seed : int, optional
+        Seed of the Monte Carlo runs (the maps are fixed by :func:`ssprisk.rover.paper_grid`).
+    slip, slip_model
+        The assumed transition model (see :mod:`ssprisk.rover`).
+    sizes, risks
+        Subsets of the paper's grids and measures.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per (grid, risk measure) with the columns
+
+        ``grid, risk, n_uncertain`` — the row;
+        ``J, time_s, n_iter`` — our exact :math:`J^*(s_0)` (policy iteration) and its cost;
+        ``finite, bound`` — the robust certificate's verdict and bound;
+        ``J_dcp_exact, status_dcp_exact, time_dcp_exact`` and the same for ``paper`` —
+        the two DCP formulations (if ``include_dcp``);
+        ``fr_paper_runs`` — failure rate over ``paper_runs`` runs;
+        ``fr, fr_lo, fr_hi`` — failure rate over ``runs`` runs and its 95% Wilson interval;
+        ``fr_exact`` — the Rao-Blackwellized (exact per map) failure rate;
+        ``J_paper, time_paper_s, fr_paper`` — the paper's numbers.
+    """
+    ref = paper_table()
+    rows = []
+    for M, N in sizes:
+        grid = paper_grid(M, N, slip=slip, slip_model=slip_model) if (M, N) in dict.fromkeys(PAPER_SIZES) else None
+        if grid is None:
+            raise ValueError(f"no paper grid of size {M}x{N}")
+        for k, risk in enumerate(risks):
+            row = {"grid": f"{M}x{N}", "risk": risk.name, "n_uncertain": len(grid.uncertain)}
+            cert = robust_certificate(grid.ssp, risk)
+            row["finite"], row["bound"] = cert.finite, cert.bound
+            t0 = time.perf_counter()
+            sol = solve(grid.ssp, risk, on_failure="return")
+            row["time_s"] = time.perf_counter() - t0
+            row["J"], row["n_iter"] = sol.value_at(), sol.n_iter
+            if include_dcp:
+                for f in ("exact", "paper"):
+                    row[f"J_dcp_{f}"], row[f"status_dcp_{f}"], row[f"time_dcp_{f}"] = _dcp_cell(grid, risk, f)
+            pol = np.where(sol.policy >= 0, sol.policy, 0)
+            small = simulate(grid, pol, runs=paper_runs, seed=seed + 1000 * k + M * N, exact=False, progress=False)
+            big = simulate(grid, pol, runs=runs, seed=seed + 1000 * k + M * N + 1, exact=True, progress=False)
+            row["fr_paper_runs"] = small.failure_rate
+            row["fr"], (row["fr_lo"], row["fr_hi"]) = big.failure_rate, big.ci
+            row["fr_exact"] = big.exact_failure
+            p = ref[(ref.M == M) & (ref.N == N) & (ref.risk == risk.name)]
+            row["J_paper"] = float(p.J_paper.iloc[0]) if len(p) else np.nan
+            row["time_paper_s"] = float(p.time_paper_s.iloc[0]) if len(p) else np.nan
+            row["fr_paper"] = float(p.failure_rate_paper.iloc[0]) if len(p) else np.nan
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def paper_claims(table: pd.DataFrame) -> pd.DataFrame:
+    """Check the paper's qualitative claims on a :func:`table1` result.
+
+    Claims (per grid): (1) :math:`\\mathbb E \\le \\mathrm{CVaR}_\\varepsilon \\le
+    \\mathrm{EVaR}_\\varepsilon` for both :math:`\\varepsilon`; (2) :math:`\\varepsilon =
+    0.3` costs more than :math:`\\varepsilon = 0.7`; (3) failure rates fall as risk aversion
+    grows (E, then level 0.7, then 0.3, for CVaR and for EVaR), judged on the exact
+    (Rao-Blackwellized) rates.
+
+    Returns
+    -------
+    pandas.DataFrame with columns ``grid, claim, holds, detail``.
+    """
+    out = []
+    for grid, g in table.groupby("grid", sort=False):
+        J = dict(zip(g.risk, g.J, strict=True))
+        fr = dict(zip(g.risk, g.fr_exact, strict=True))
+        for eps in ("0.7", "0.3"):
+            c, e = f"CVaR_{eps}", f"EVaR_{eps}"
+            if {c, e, "E"} <= J.keys():
+                ok = J["E"] <= J[c] * (1 + 1e-12) and J[c] <= J[e] * (1 + 1e-12)
+                out.append((grid, f"E <= {c} <= {e}", ok, f"{J['E']:.4g} <= {J[c]:.4g} <= {J[e]:.4g}"))
+        for m in ("CVaR", "EVaR"):
+            lo, hi = f"{m}_0.7", f"{m}_0.3"
+            if {lo, hi} <= J.keys():
+                out.append((grid, f"{hi} costs more than {lo}", J[hi] > J[lo], f"{J[hi]:.4g} vs {J[lo]:.4g}"))
+                if "E" in fr:
+                    seq = [fr["E"], fr[lo], fr[hi]]
+                    ok = seq[0] >= seq[1] >= seq[2]
+                    out.append(
+                        (grid, f"failure rate falls: E >= {lo} >= {hi}", ok, " >= ".join(f"{x:.3f}" for x in seq))
+                    )
+    return pd.DataFrame(out, columns=["grid", "claim", "holds", "detail"])
+
+
+def sensitivity(
+    *,
+    slips=(0.0, 0.05, 0.1, 0.15, 0.2),
+    sizes=PAPER_SIZES,
+    risks=PAPER_RISKS,
+    slip_model: str = "uniform",
+    runs: int = 2000,
+    seed: int = 7,
+) -> pd.DataFrame:
+    """:math:`J^*(s_0)` and the failure rate as functions of the unknown slip probability.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns ``grid, risk, slip, J, finite, fr_exact, J_paper, fr_paper``; ``J`` is
+        ``inf`` where the certificate says the value is infinite.
+    """
+    ref = paper_table()
+    rows = []
+    for M, N in sizes:
+        for slip in slips:
+            grid = paper_grid(M, N, slip=slip, slip_model=slip_model)
+            for k, risk in enumerate(risks):
+                sol = solve(grid.ssp, risk, on_failure="return")
+                pol = np.where(sol.policy >= 0, sol.policy, 0)
+                mc = simulate(grid, pol, runs=runs, seed=seed + k, exact=True, progress=False)
+                p = ref[(ref.M == M) & (ref.N == N) & (ref.risk == risk.name)]
+                rows.append(
+                    {
+                        "grid": f"{M}x{N}",
+                        "risk": risk.name,
+                        "slip": slip,
+                        "J": sol.value_at(),
+                        "finite": bool(np.isfinite(sol.value_at())),
+                        "fr_exact": mc.exact_failure,
+                        "J_paper": float(p.J_paper.iloc[0]) if len(p) else np.nan,
+                        "fr_paper": float(p.failure_rate_paper.iloc[0]) if len(p) else np.nan,
+                    }
+                )
+    return pd.DataFrame(rows)
+
+
+def _fmt(x, digits=4) -> str:
+    if isinstance(x, str):
+        return x
+    if x is None or (isinstance(x, float) and np.isnan(x)):
+        return "–"
+    if isinstance(x, (bool, np.bool_)):
+        return "yes" if x else "no"
+    if isinstance(x, float) and (abs(x) >= 1e5):
+        return f"{x:.3e}"
+    return f"{x:.{digits}g}"
+
+
+def table1_markdown(table: pd.DataFrame, *, timings: bool = True) -> str:
+    """Ours next to the paper's, as a markdown table (timings optional, as they vary)."""
+    cols = ["grid", "risk", "J", "J_paper"]
+    names = ["grid", "ρ", "J*(s0) ours", "J*(s0) paper"]
+    if "J_dcp_exact" in table:
+        cols += ["J_dcp_exact", "J_dcp_paper"]
+        names += ["DCP exact", "DCP paper-literal"]
+    cols += ["finite", "n_uncertain", "fr_paper_runs", "fr", "fr_exact", "fr_paper"]
+    names += ["finite", "# U.O.", "F.R. (100 runs)", "F.R. (all runs)", "F.R. exact", "F.R. paper"]
+    if timings:
+        cols += ["time_s", "time_paper_s"]
+        names += ["time ours [s]", "time paper [s]"]
+    lines = ["| " + " | ".join(names) + " |", "|" + "---|" * len(names)]
+    for _, r in table.iterrows():
+        cells = []
+        for c in cols:
+            v = r[c]
+            if c.startswith("fr") and isinstance(v, float) and not np.isnan(v):
+                cells.append(f"{100 * v:.1f}%")
+            elif c == "time_s":
+                cells.append(f"{v * 1e3:.1f} ms")
+            else:
+                cells.append(_fmt(v))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)

@@ -1,0 +1,75 @@
+"""Tests of the Monte Carlo robustness test (simulate.py)."""
+
+import numpy as np
+import pytest
+
+from ssprisk import CVaR, Expectation, solve
+from ssprisk.rover import RoverGrid, paper_grid
+from ssprisk.simulate import exact_failure_probability, simulate, wilson_interval
+
+
+@pytest.mark.parametrize("k,n", [(39, 100), (1, 50), (500, 1000)])
+def test_wilson_interval_solves_the_score_equation(k, n):
+    # the Wilson bounds are the roots p of (k/n - p)^2 = z^2 p (1 - p) / n
+    z = 1.959963984540054
+    for p in wilson_interval(k, n):
+        assert (k / n - p) ** 2 == pytest.approx(z * z * p * (1 - p) / n, rel=1e-9)
+    assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("risk", [Expectation(), CVaR(0.3)], ids=lambda r: r.name)
+@pytest.mark.parametrize("size", [(4, 5), (10, 10)])
+def test_monte_carlo_agrees_with_exact_failure(size, risk):
+    g = paper_grid(*size)
+    pol = solve(g.ssp, risk).policy
+    mc = simulate(g, pol, runs=4000, seed=3, progress=False)
+    # the plain count and the Rao-Blackwellized estimate agree within their uncertainty
+    lo, hi = mc.ci
+    assert lo - 4 * mc.exact_failure_se <= mc.exact_failure <= hi + 4 * mc.exact_failure_se
+    se_mc = np.sqrt(mc.failure_rate * (1 - mc.failure_rate) / mc.n_runs)
+    assert lo <= mc.failure_rate <= hi
+    if 0 < mc.failure_rate < 1:
+        assert mc.exact_failure_se <= se_mc  # variance reduction
+    assert mc.costs.shape == mc.lengths.shape == (4000,)
+    assert set(np.unique(mc.outcome)) <= {-1, 0, 1}
+
+
+def test_exact_failure_on_nominal_map_matches_simulation_without_uncertainty():
+    g = RoverGrid(4, 5, seed=3, n_uncertain=0, slip=0.2)
+    pol = solve(g.ssp, Expectation()).policy
+    p = exact_failure_probability(g, pol)
+    mc = simulate(g, pol, runs=20_000, seed=1, progress=False)
+    assert mc.exact_failure == pytest.approx(p, abs=1e-12)  # a single map: no randomness in the RB estimate
+    assert mc.ci[0] - 0.005 <= p <= mc.ci[1] + 0.005
+
+
+def test_no_obstacles_never_fails_and_deterministic_length():
+    g = RoverGrid(3, 4, slip=0.0, obstacle_fraction=0.0)
+    pol = solve(g.ssp, Expectation()).policy
+    mc = simulate(g, pol, runs=50, seed=0, progress=False)
+    assert mc.failure_rate == 0.0 and mc.timeout_rate == 0.0 and np.all(mc.lengths == 5)
+    assert exact_failure_probability(g, pol) == 0.0
+
+
+def test_timeouts_are_reported_separately():
+    g = RoverGrid(3, 4, slip=0.0, obstacle_fraction=0.0)
+    pol = np.ones(12, dtype=int)  # always West: never reaches the goal
+    mc = simulate(g, pol, runs=20, seed=0, max_steps=30, exact=False, progress=False)
+    assert mc.timeout_rate == 1.0 and mc.failure_rate == 0.0 and np.isnan(mc.exact_failure)
+
+
+def test_simulation_is_reproducible():
+    g = paper_grid(4, 5)
+    pol = solve(g.ssp, CVaR(0.7)).policy
+    a = simulate(g, pol, runs=300, seed=5, progress=False)
+    b = simulate(g, pol, runs=300, seed=5, progress=False)
+    np.testing.assert_array_equal(a.outcome, b.outcome)
+    assert a.exact_failure == b.exact_failure
+
+
+def test_bad_arguments():
+    g = paper_grid(4, 5)
+    with pytest.raises(ValueError, match="runs"):
+        simulate(g, np.zeros(20, int), runs=0)
+    with pytest.raises(ValueError, match="policy"):
+        simulate(g, np.zeros(3, int))
