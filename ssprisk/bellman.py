@@ -474,13 +474,16 @@ def _default_policy0(ctx: _Ctx, tol: float) -> np.ndarray:
 
 
 def _pi_loop(ctx: _Ctx, policy: np.ndarray, tol: float, max_iter: int, eval_iter: int = 200):
+    """Policy iteration. Returns (J, policy, n_iter, residuals, status, message, inner)."""
     policy = policy.copy()
-    J, _, _, status, msg = _evaluate(ctx, policy, None, tol * 1e-2, eval_iter)
+    J, inner, _, status, msg = _evaluate(ctx, policy, None, tol * 1e-2, eval_iter)
     if J is None:
         return None, policy, 0, [], status, msg, 0
-    residuals, inner = [], 0
+    residuals = []
     unk = ctx.unknown
     for it in range(1, max_iter + 1):
+        if status != "optimal":  # an evaluation broke down (e.g. values beyond float precision)
+            return J, policy, it - 1, residuals, "eval_failed", msg, inner
         TJ, new = _bellman(ctx, J, current=policy)
         res = _rel_residual(J, TJ, unk)
         residuals.append(res)
@@ -488,19 +491,41 @@ def _pi_loop(ctx: _Ctx, policy: np.ndarray, tol: float, max_iter: int, eval_iter
             status = "optimal" if res <= tol else "stable_policy"
             return J, policy, it, residuals, status, f"policy stable after {it} improvement(s)", inner
         policy = new
-        J, n_in, _, _st, msg = _evaluate(ctx, policy, J, tol * 1e-2, eval_iter)
+        J, n_in, _, status, msg = _evaluate(ctx, policy, J, tol * 1e-2, eval_iter)
         inner += n_in
         if J is None:  # cannot happen for an improvement of a finite policy; be loud
             raise SolverError(f"policy iteration produced a policy with infinite value: {msg}")
-    return (
-        J,
-        policy,
-        max_iter,
-        residuals,
-        "max_iter",
-        f"policy iteration did not converge in {max_iter} improvements",
-        inner,
-    )
+    msg = f"policy iteration did not converge in {max_iter} improvements"
+    return J, policy, max_iter, residuals, "max_iter", msg, inner
+
+
+def _newton_loop(ctx: _Ctx, J: np.ndarray, pol: np.ndarray, tol: float, max_iter: int, n_sweeps: int):
+    """Safeguarded semismooth Newton from (J, pol). Returns (J, pol, n, residuals, status, msg, fallbacks)."""
+    unk = ctx.unknown
+    residuals: list[float] = []
+    fallbacks = 0
+    TJ, pol = _bellman(ctx, J, current=pol)
+    res = _rel_residual(J, TJ, unk)
+    for it in range(1, max_iter + 1):
+        residuals.append(res)
+        if res <= tol:
+            msg = f"converged in {it - 1} Newton step(s), {fallbacks} fallback(s)"
+            return J, pol, it - 1, residuals, "optimal", msg, fallbacks
+        _, q = _policy_values(ctx, J, pol, with_q=True)
+        Jn, _reason = _linear_solve(ctx, pol, q)
+        accepted = False
+        if Jn is not None:
+            TJn, pol_n = _bellman(ctx, Jn, current=pol)
+            res_n = _rel_residual(Jn, TJn, unk)
+            if res_n < res:
+                J, TJ, pol, res, accepted = Jn, TJn, pol_n, res_n, True
+        if not accepted:
+            fallbacks += 1
+            for _ in range(n_sweeps):
+                J = TJ
+                TJ, pol = _bellman(ctx, J, current=pol)
+            res = _rel_residual(J, TJ, unk)
+    return J, pol, max_iter, residuals, "max_iter", f"Newton did not reach tol={tol:g} in {max_iter} steps", fallbacks
 
 
 def _finish(ctx: _Ctx, J, policy, n_iter, residuals, method, status, message, tol, on_failure, **info) -> Solution:
@@ -715,7 +740,15 @@ def policy_iteration(
     J, pol, n, res, status, msg, inner = _pi_loop(ctx, pol0, tol, max_iter, eval_max_iter)
     if J is None:
         raise IllPosedError(f"policy iteration: the starting policy has an infinite value: {msg}")
-    return _finish(ctx, J, pol, n, res, "pi", status, msg, tol, on_failure, inner_iterations=inner)
+    info = {"inner_iterations": inner}
+    if status == "eval_failed":
+        # Exact evaluation broke down (a nearly singular worst-case system): finish with the
+        # safeguarded Newton iteration from the last iterate, and say so.
+        J, pol, n_nt, res_nt, status, msg_nt, fb = _newton_loop(ctx, J, pol, tol, 100, 20)
+        info.update(fallback="newton", newton_steps=n_nt, newton_fallbacks=fb)
+        n, res = n + n_nt, [*res, *res_nt]
+        msg = f"exact policy evaluation failed ({msg}); finished with safeguarded Newton: {msg_nt}"
+    return _finish(ctx, J, pol, n, res, "pi", status, msg, tol, on_failure, **info)
 
 
 def newton(
@@ -748,31 +781,7 @@ def newton(
     J, _, _, status, msg = _evaluate(ctx, pol, None, tol * 1e-2, 200)
     if J is None:
         raise IllPosedError(f"newton: the starting policy has an infinite value: {msg}")
-    unk = ctx.unknown
-    residuals: list[float] = []
-    fallbacks = 0
-    TJ, pol = _bellman(ctx, J, current=pol)
-    res = _rel_residual(J, TJ, unk)
-    status, msg, n = "max_iter", f"Newton did not reach tol={tol:g} in {max_iter} steps", max_iter
-    for it in range(1, max_iter + 1):
-        residuals.append(res)
-        if res <= tol:
-            status, msg, n = "optimal", f"converged in {it - 1} Newton step(s), {fallbacks} fallback(s)", it - 1
-            break
-        _, q = _policy_values(ctx, J, pol, with_q=True)
-        Jn, _reason = _linear_solve(ctx, pol, q)
-        accepted = False
-        if Jn is not None:
-            TJn, pol_n = _bellman(ctx, Jn, current=pol)
-            res_n = _rel_residual(Jn, TJn, unk)
-            if res_n < res:
-                J, TJ, pol, res, accepted = Jn, TJn, pol_n, res_n, True
-        if not accepted:
-            fallbacks += 1
-            for _ in range(n_sweeps):
-                J = TJ
-                TJ, pol = _bellman(ctx, J, current=pol)
-            res = _rel_residual(J, TJ, unk)
+    J, pol, n, residuals, status, msg, fallbacks = _newton_loop(ctx, J, pol, tol, max_iter, n_sweeps)
     return _finish(ctx, J, pol, n, residuals, "newton", status, msg, tol, on_failure, fallbacks=fallbacks)
 
 

@@ -1,18 +1,68 @@
-"""The ``ssprisk`` command line."""
+"""The ``ssprisk`` command line.
+
+``ssprisk reproduce``  Table 1 (ours next to the paper's), the paper's claims checked, and all figures.
+``ssprisk solve``      one rover grid under one risk measure, with the policy drawn as arrows.
+``ssprisk figures``    regenerate the figures.
+``ssprisk demo``       the one-state counterexample to Proposition 2.
+
+Bad arguments give a one-line error and exit status 2; failures of a solve exit with 1.
+"""
 
 from __future__ import annotations
 
 import argparse
+import re
 import sys
+import time
+from pathlib import Path
 
 from . import __version__
 
-__all__ = ["main"]
+__all__ = ["main", "build_parser"]
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line, exit 2, no traceback
+    def error(self, message):  # one line, exit 2, no traceback, no usage dump
         self.exit(2, f"ssprisk: error: {message}\n")
+
+
+def _grid_arg(text: str) -> tuple[int, int]:
+    m = re.fullmatch(r"\s*(\d+)\s*[xX×]\s*(\d+)\s*", text)
+    if not m:
+        raise argparse.ArgumentTypeError(f"grid must look like 10x20, got {text!r}")
+    M, N = int(m.group(1)), int(m.group(2))
+    if M < 1 or N < 1 or M * N < 2:
+        raise argparse.ArgumentTypeError(f"grid {text!r} must have positive sides and at least two cells")
+    return M, N
+
+
+def _risk_arg(text: str):
+    from .risk import parse_risk
+
+    try:
+        return parse_risk(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return v
+
+
+def _slip_arg(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"slip must be a number in [0, 1), got {text!r}") from None
+    if not 0.0 <= v < 1.0:
+        raise argparse.ArgumentTypeError(f"slip must lie in [0, 1), got {text!r}")
+    return v
 
 
 def _demo(args) -> int:
@@ -35,11 +85,124 @@ def _demo(args) -> int:
     return 0
 
 
+def _solve(args) -> int:
+    from .bellman import solve
+    from .rover import PAPER_SEEDS, PAPER_UNCERTAIN, RoverGrid
+    from .wellposed import robust_certificate
+
+    M, N = args.grid
+    n_unc = PAPER_UNCERTAIN.get((M, N), 0)
+    seed = args.seed if args.seed is not None else PAPER_SEEDS.get((M, N), 0)
+    grid = RoverGrid(M, N, slip=args.slip, slip_model=args.slip_model, n_uncertain=n_unc, seed=seed)
+    risk = args.risk
+    cert = robust_certificate(grid.ssp, risk, bound=False)
+    opts = {} if args.method == "dcp" else {"on_failure": "return"}
+    sol = solve(grid.ssp, risk, method=args.method, **opts)
+    head = f"{M}x{N} rover grid, slip {args.slip:g} ({args.slip_model}), seed {seed}"
+    print(f"{head}, risk {risk.name}, method {args.method}")
+    print(f"J*(s0) = {sol.value_at():.10g}")
+    print(
+        f"converged: {sol.converged} after {sol.n_iter} iteration(s), residual {sol.residual:.2e}, "
+        f"{sol.wall_time * 1e3:.1f} ms; {sol.message}"
+    )
+    verdict = "finite" if cert.finite else f"INFINITE values at {cert.offending_states.size} state(s)"
+    print(f"robust certificate: {verdict}")
+    print(grid.render(sol.policy))
+    if args.plot:
+        from .figures import plot_policy, save
+
+        ax = plot_policy(grid, sol.policy, title=f"{risk.name}: J*(s0) = {sol.value_at():.4g}")
+        out = Path(args.plot)
+        save(ax.figure, out.parent if str(out.parent) else ".", out.stem)
+        print(f"wrote {out.with_suffix('.png')} and {out.with_suffix('.pdf')}")
+    return 0 if sol.converged else 1
+
+
+def _reproduce(args) -> int:
+    import pandas as pd
+
+    from . import figures
+    from .experiments import paper_claims, sensitivity, table1, table1_markdown
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    runs = args.runs if args.runs is not None else (1000 if args.quick else 10_000)
+    t0 = time.perf_counter()
+    table = table1(runs=runs, include_dcp=not args.no_dcp and not args.quick)
+    claims = paper_claims(table)
+    slips = (0.0, 0.1, 0.2) if args.quick else (0.0, 0.05, 0.1, 0.15, 0.2)
+    sens = sensitivity(slips=slips, runs=200 if args.quick else 2000)
+    table.to_csv(out / "table1.csv", index=False)
+    sens.to_csv(out / "sensitivity.csv", index=False)
+    claims.to_csv(out / "claims.csv", index=False)
+    md = [
+        "# Table 1 of Ahmadi et al. (CDC 2021): ours next to the paper's",
+        "",
+        f"Monte Carlo: {runs} runs per row (F.R. all runs) and 100 runs (F.R. 100 runs, as in the paper); "
+        "F.R. exact is the Rao-Blackwellized (exact per map) failure rate. Transition model: uniform wind, "
+        "slip 0.1 (the paper's Figure 2 is missing; see the sensitivity table).",
+        "",
+        table1_markdown(table),
+        "",
+        "## The paper's claims, checked on our numbers",
+        "",
+        "| grid | claim | holds | detail |",
+        "|---|---|---|---|",
+        *(f"| {r.grid} | {r.claim} | {'yes' if r.holds else 'no'} | {r.detail} |" for r in claims.itertuples()),
+    ]
+    (out / "table1.md").write_text("\n".join(md) + "\n", encoding="utf-8")
+    paths = figures.main(out, table=table, sens=sens, quick=args.quick)
+    with pd.option_context("display.width", 200, "display.max_columns", 20, "display.precision", 4):
+        cols = ["grid", "risk", "J", "J_paper", "fr", "fr_exact", "fr_paper"]
+        if "J_dcp_exact" in table:
+            cols[3:3] = ["J_dcp_exact", "J_dcp_paper"]
+        print(table[cols].to_string(index=False))
+        print()
+        print(claims.to_string(index=False))
+    print(
+        f"\nwrote {out / 'table1.csv'}, {out / 'table1.md'}, {len(paths)} figure files "
+        f"in {time.perf_counter() - t0:.1f} s"
+    )
+    return 0
+
+
+def _figures(args) -> int:
+    from . import figures
+
+    for p in figures.main(args.out, runs=args.runs, quick=args.quick):
+        print(p)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="ssprisk", description="Risk-averse stochastic shortest path planning.")
+    p = _Parser(prog="ssprisk", description="Risk-averse stochastic shortest path planning (Ahmadi et al., CDC 2021).")
     p.add_argument("--version", action="version", version=f"ssprisk {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    d = sub.add_parser("demo", help="solve the one-state counterexample under E, CVaR and EVaR")
+
+    r = sub.add_parser("reproduce", help="reproduce Table 1 and all figures")
+    r.add_argument("--out", default="reproduce-out", help="output folder (default: reproduce-out)")
+    r.add_argument("--runs", type=_positive_int, default=None, help="Monte Carlo runs per row (default 10000)")
+    r.add_argument("--quick", action="store_true", help="fewer runs and no DCPs (about 30 s)")
+    r.add_argument("--no-dcp", action="store_true", help="skip the DCP columns")
+    r.set_defaults(func=_reproduce)
+
+    s = sub.add_parser("solve", help="solve one rover grid under one risk measure")
+    s.add_argument("--grid", type=_grid_arg, default=(10, 10), help="MxN, e.g. 10x20 (default 10x10)")
+    s.add_argument("--risk", type=_risk_arg, default="cvar:0.3", help="e, cvar:EPS, evar:EPS, max, msd:KAPPA")
+    s.add_argument("--slip", type=_slip_arg, default=0.1, help="slip probability (default 0.1)")
+    s.add_argument("--slip-model", choices=("uniform", "lateral"), default="uniform")
+    s.add_argument("--seed", type=int, default=None, help="obstacle layout seed (default: the paper grid's)")
+    s.add_argument("--method", choices=("pi", "newton", "vi", "dcp"), default="pi")
+    s.add_argument("--plot", default=None, help="write the map and policy to this PNG (and PDF)")
+    s.set_defaults(func=_solve)
+
+    f = sub.add_parser("figures", help="regenerate every figure")
+    f.add_argument("--out", default="figures")
+    f.add_argument("--runs", type=_positive_int, default=2000)
+    f.add_argument("--quick", action="store_true")
+    f.set_defaults(func=_figures)
+
+    d = sub.add_parser("demo", help="the one-state counterexample to Proposition 2")
     d.set_defaults(func=_demo)
     return p
 

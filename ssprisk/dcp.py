@@ -450,7 +450,9 @@ def solve_dcp(
             **{k: dccp_options.pop(k) for k in list(dccp_options) if k in ("mu", "tau_max", "seed", "max_iter_damp")},
         )
         try:
-            with _suppress_sparse_value_warning():
+            # cvxpy's log-sum-exp gradient overflows where the paper's EVaR program runs off to
+            # its bounds; that failure is reported below through the status, not as a warning.
+            with _suppress_sparse_value_warning(), np.errstate(over="ignore", invalid="ignore"):
                 engine = DCCP(prog.problem, settings=settings, solver=solver, **dccp_options)
                 engine()
         except NonDCCPError as exc:

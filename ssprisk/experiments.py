@@ -29,9 +29,6 @@ __all__ = ["PAPER_RISKS", "paper_table", "table1", "paper_claims", "sensitivity"
 #: The five risk measures of Table 1, in the paper's order.
 PAPER_RISKS: tuple[RiskMeasure, ...] = (Expectation(), CVaR(0.7), CVaR(0.3), EVaR(0.7), EVaR(0.3))
 
-#: Grid sizes on which the exact EVaR DCP (one conic problem per pair and iteration) runs by default.
-EXACT_EVAR_DCP_MAX_STATES = 20
-
 
 def paper_table() -> pd.DataFrame:
     """The paper's Table 1 as a DataFrame.
@@ -45,8 +42,6 @@ def paper_table() -> pd.DataFrame:
 def _dcp_cell(grid: RoverGrid, risk: RiskMeasure, formulation: str) -> tuple[float, str, float]:
     from .dcp import solve_dcp
 
-    if formulation == "exact" and isinstance(risk, EVaR) and risk.eps < 1 and grid.n_states > EXACT_EVAR_DCP_MAX_STATES:
-        return np.nan, "skipped (exact EVaR DCP is one conic solve per pair; see notebook 04)", np.nan
     try:
         sol = solve_dcp(grid.ssp, risk, formulation=formulation)
     except (SolverError, IllPosedError) as exc:

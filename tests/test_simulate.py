@@ -14,7 +14,7 @@ def test_wilson_interval_solves_the_score_equation(k, n):
     z = 1.959963984540054
     for p in wilson_interval(k, n):
         assert (k / n - p) ** 2 == pytest.approx(z * z * p * (1 - p) / n, rel=1e-9)
-    assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == pytest.approx(1.0)
+    assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == 1.0
 
 
 @pytest.mark.parametrize("risk", [Expectation(), CVaR(0.3)], ids=lambda r: r.name)

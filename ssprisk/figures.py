@@ -1,0 +1,199 @@
+"""Paper-style figures, one function each; :func:`main` writes them all.
+
+The notebooks call the same functions. Rendering uses the Agg backend and deterministic
+metadata (no creation date, no software stamp), and every random choice is a seed argument.
+Run ``ssprisk figures --out DIR`` or ``python -m ssprisk.figures DIR``.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.colors import ListedColormap
+
+from .bellman import newton, policy_iteration, solve, value_iteration
+from .examples import one_state_example, random_ssp
+from .risk import CVaR, EVaR, Expectation
+from .rover import RoverGrid, paper_grid
+from .wellposed import proposition2_bound, robust_certificate
+
+__all__ = [
+    "plot_policy",
+    "fig_policies",
+    "fig_convergence",
+    "fig_bounds",
+    "fig_failure_vs_value",
+    "fig_sensitivity",
+    "save",
+    "main",
+    "FIGURE_NAMES",
+]
+
+FIGURE_NAMES = ("policies_10x10", "policies_10x20", "vi_convergence", "bounds", "failure_vs_value", "slip_sensitivity")
+# colours of: free, obstacle, uncertain obstacle, start, goal
+_CMAP = ListedColormap(["#ffffff", "#4a74c9", "#9ab7ee", "#b9e4b0", "#f5d34b"])
+_DXY = np.array([(1, 0), (-1, 0), (0, 1), (0, -1)])  # E, W, N, S as (dx, dy)
+
+
+def save(fig, out: Path | str, name: str) -> list[Path]:
+    """Write ``fig`` as ``name.png`` and ``name.pdf`` into ``out`` with deterministic metadata."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [out / f"{name}.png", out / f"{name}.pdf"]
+    fig.savefig(paths[0], dpi=120, metadata={"Software": None})
+    fig.savefig(paths[1], metadata={"Creator": None, "Producer": None, "CreationDate": None})
+    plt.close(fig)
+    return paths
+
+
+def plot_policy(grid: RoverGrid, policy=None, *, ax=None, title: str | None = None):
+    """Draw the grid (obstacles blue, uncertain ones light blue, goal yellow) and the policy's arrows."""
+    if ax is None:
+        _, ax = plt.subplots(figsize=(0.35 * grid.N + 1, 0.35 * grid.M + 0.6))
+    ax.imshow(grid.as_array(), origin="lower", cmap=_CMAP, vmin=0, vmax=4, interpolation="nearest")
+    if policy is not None:
+        r, c = grid.coords(np.arange(grid.n_states))
+        pol = np.asarray(policy)
+        free = ~grid.ssp.is_goal
+        d = _DXY[pol[free]]
+        ax.quiver(c[free], r[free], d[:, 0], d[:, 1], angles="xy", scale_units="xy", scale=2.2, width=0.006)
+    ax.set_xticks(np.arange(-0.5, grid.N, 1), minor=True)
+    ax.set_yticks(np.arange(-0.5, grid.M, 1), minor=True)
+    ax.grid(which="minor", color="#cccccc", lw=0.5)
+    ax.tick_params(which="both", bottom=False, left=False, labelbottom=False, labelleft=False)
+    if title:
+        ax.set_title(title, fontsize=9)
+    return ax
+
+
+def fig_policies(M: int = 10, N: int = 10, *, risks=None, slip: float = 0.1):
+    """The rover map of Table 1 with the optimal policy of each risk measure."""
+    from .experiments import PAPER_RISKS
+
+    risks = PAPER_RISKS if risks is None else risks
+    grid = paper_grid(M, N, slip=slip)
+    fig, axes = plt.subplots(1, len(risks), figsize=(2.6 * len(risks) * max(1, N / M) ** 0.5, 2.8))
+    for ax, risk in zip(np.atleast_1d(axes), risks, strict=True):
+        sol = solve(grid.ssp, risk, on_failure="return")
+        plot_policy(grid, sol.policy, ax=ax, title=f"{risk.name}: J*(s0) = {sol.value_at():.4g}")
+    fig.suptitle(f"{M}x{N} rover grid, slip {slip:g} (uniform wind model)", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def fig_convergence(*, seed: int = 0, n_states: int = 60):
+    """Value iteration from several starting points against PI and Newton (log residuals)."""
+    ssp = random_ssp(n_states, 3, 4, seed=seed)
+    rng = np.random.default_rng(seed)
+    fig, axes = plt.subplots(1, 3, figsize=(11, 3.2), sharey=True)
+    for ax, risk in zip(axes, (Expectation(), CVaR(0.3), EVaR(0.7)), strict=True):
+        for label, J0 in (
+            ("VI, J0 = 0", None),
+            ("VI, J0 = 100", np.full(n_states, 100.0)),
+            ("VI, J0 random", rng.uniform(0, 50, n_states)),
+        ):
+            sol = value_iteration(ssp, risk, J0=J0, tol=1e-12)
+            ax.semilogy(np.arange(1, sol.n_iter + 1), sol.residuals, label=label)
+        for fn, mk in ((policy_iteration, "o"), (newton, "s")):
+            sol = fn(ssp, risk, tol=1e-12)
+            res = np.maximum(sol.residuals, 1e-16)
+            ax.semilogy(np.arange(1, len(res) + 1), res, mk + "-", label=fn.__name__.replace("_", " "))
+        ax.set_title(risk.name)
+        ax.set_xlabel("iteration")
+    axes[0].set_ylabel("relative Bellman residual")
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def fig_bounds(*, p_loop: float = 0.5):
+    """Proposition 2's bound and the robust bound against the exact CVaR and EVaR values (one-state SSP)."""
+    ssp = one_state_example(p_loop=p_loop)
+    nominal = proposition2_bound(ssp).bound
+    eps = np.linspace(p_loop + 0.02, 1.0, 60)
+    fig, ax = plt.subplots(figsize=(5.5, 3.4))
+    for cls, color in ((CVaR, "C0"), (EVaR, "C1")):
+        exact = [solve(ssp, cls(e)).value_at() for e in eps]
+        robust = [robust_certificate(ssp, cls(e)).bound for e in eps]
+        ax.semilogy(eps, exact, color=color, label=f"{cls.__name__} exact J*")
+        ax.semilogy(eps, robust, color=color, ls=":", lw=2.5, label=f"{cls.__name__} robust bound")
+    ax.axhline(nominal, color="k", ls="--", label="Proposition 2 bound")
+    ax.axvline(p_loop, color="r", lw=0.8)
+    ax.text(p_loop + 0.005, nominal * 3, "J* = +inf for eps <= 0.5", color="r", fontsize=8)
+    ax.set_xlabel("confidence level eps")
+    ax.set_ylabel("J*(s0)")
+    ax.set_title(f"One-state SSP: self-loop {p_loop:g}, cost 1", fontsize=10)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def fig_failure_vs_value(table):
+    """Exact failure rate against J*(s0), ours (dots) and the paper's (crosses)."""
+    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    for i, (grid, g) in enumerate(table.groupby("grid", sort=False)):
+        ax.scatter(g.J, g.fr_exact, color=f"C{i}", label=f"{grid} ours")
+        ax.scatter(g.J_paper, g.fr_paper, color=f"C{i}", marker="x", label=f"{grid} paper")
+        for _, r in g.iterrows():
+            ax.annotate(r.risk, (r.J, r.fr_exact), fontsize=6, xytext=(3, 2), textcoords="offset points")
+    ax.set_xscale("log")
+    ax.set_xlabel("J*(s0)")
+    ax.set_ylabel("failure rate")
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    return fig
+
+
+def fig_sensitivity(sens):
+    """J*(s0) and the exact failure rate as functions of the slip probability, per measure."""
+    grids = list(dict.fromkeys(sens.grid))
+    fig, axes = plt.subplots(2, len(grids), figsize=(3.6 * len(grids), 5.2), squeeze=False)
+    for j, grid in enumerate(grids):
+        g = sens[sens.grid == grid]
+        for i, (risk, h) in enumerate(g.groupby("risk", sort=False)):
+            axes[0, j].semilogy(h.slip, h.J, "o-", color=f"C{i}", label=risk, ms=3)
+            axes[0, j].axhline(h.J_paper.iloc[0], color=f"C{i}", ls=":", lw=0.8)
+            axes[1, j].plot(h.slip, h.fr_exact, "o-", color=f"C{i}", ms=3)
+            axes[1, j].axhline(h.fr_paper.iloc[0], color=f"C{i}", ls=":", lw=0.8)
+        axes[0, j].set_title(f"{grid} (dotted: paper)", fontsize=9)
+        axes[1, j].set_xlabel("slip probability")
+    axes[0, 0].set_ylabel("J*(s0)")
+    axes[1, 0].set_ylabel("exact failure rate")
+    axes[0, 0].legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def main(out: Path | str = "figures", *, table=None, sens=None, runs: int = 2000, quick: bool = False) -> list[Path]:
+    """Regenerate every figure into ``out``; returns the written paths.
+
+    ``table`` and ``sens`` (from :func:`ssprisk.table1` and :func:`ssprisk.sensitivity`) are
+    computed when not given, with ``runs`` Monte Carlo runs.
+    """
+    from .experiments import sensitivity, table1
+
+    if table is None:
+        table = table1(runs=runs, include_dcp=False)
+    if sens is None:
+        slips = (0.0, 0.1, 0.2) if quick else (0.0, 0.05, 0.1, 0.15, 0.2)
+        sens = sensitivity(slips=slips, runs=max(200, runs // 4))
+    paths = []
+    paths += save(fig_policies(10, 10), out, "policies_10x10")
+    paths += save(fig_policies(10, 20), out, "policies_10x20")
+    paths += save(fig_convergence(), out, "vi_convergence")
+    paths += save(fig_bounds(), out, "bounds")
+    paths += save(fig_failure_vs_value(table), out, "failure_vs_value")
+    paths += save(fig_sensitivity(sens), out, "slip_sensitivity")
+    return paths
+
+
+if __name__ == "__main__":  # pragma: no cover
+    for p in main(sys.argv[1] if len(sys.argv) > 1 else "figures"):
+        print(p)

@@ -1,0 +1,84 @@
+"""Tests of the Table 1 experiment (experiments.py) and the figures (figures.py)."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import ssprisk
+from ssprisk import figures
+from ssprisk.experiments import PAPER_RISKS, paper_claims, paper_table, sensitivity, table1, table1_markdown
+from ssprisk.rover import paper_grid
+
+COLUMNS = {
+    "grid", "risk", "n_uncertain", "J", "time_s", "n_iter", "finite", "bound",
+    "J_dcp_exact", "status_dcp_exact", "time_dcp_exact", "J_dcp_paper", "status_dcp_paper", "time_dcp_paper",
+    "fr_paper_runs", "fr", "fr_lo", "fr_hi", "fr_exact", "J_paper", "time_paper_s", "fr_paper",
+}  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def small_table():
+    return table1(runs=300, paper_runs=100, include_dcp=True)
+
+
+def test_paper_table_has_15_rows():
+    t = paper_table()
+    assert len(t) == 15 and set(t.risk) == {r.name for r in PAPER_RISKS}
+    assert t.loc[(t.M == 4) & (t.risk == "E"), "J_paper"].item() == 13.25
+
+
+def test_table1_rows_and_columns(small_table):
+    t = small_table
+    assert len(t) == 15 and COLUMNS <= set(t.columns)
+    assert list(t.grid.unique()) == ["4x5", "10x10", "10x20"]
+    assert t.n_uncertain.tolist() == [2] * 5 + [4] * 5 + [8] * 5
+
+
+def test_table1_numbers_come_from_the_tested_functions(small_table):
+    t = small_table
+    for _, r in t.iloc[[0, 7, 13]].iterrows():
+        M, N = map(int, r.grid.split("x"))
+        risk = ssprisk.parse_risk(r.risk.replace("_", ":"))
+        assert r.J == pytest.approx(ssprisk.solve(paper_grid(M, N).ssp, risk).value_at(), rel=1e-12)
+    exact = t[t.status_dcp_exact == "optimal"]
+    assert len(exact) >= 9
+    np.testing.assert_allclose(exact.J_dcp_exact, exact.J, rtol=1e-5)
+    assert np.all((t.fr_lo <= t.fr) & (t.fr <= t.fr_hi))
+    # the paper formulation is a relaxation: never below J*
+    ok = t.J_dcp_paper.notna()
+    assert np.all(t.J_dcp_paper[ok] >= t.J[ok] * (1 - 1e-6))
+
+
+def test_table1_is_deterministic():
+    a = table1(runs=100, include_dcp=False, sizes=[(4, 5)])
+    b = table1(runs=100, include_dcp=False, sizes=[(4, 5)])
+    pd.testing.assert_frame_equal(a.drop(columns=["time_s"]), b.drop(columns=["time_s"]))
+
+
+def test_paper_claims_reported_not_asserted(small_table):
+    c = paper_claims(small_table)
+    assert set(c.columns) == {"grid", "claim", "holds", "detail"} and len(c) == 18
+    # the ordering of the nested values holds by theory (rho_E <= CVaR <= EVaR pointwise)
+    assert c[c.claim.str.startswith("E <=")].holds.all()
+    assert c.holds.dtype == bool
+
+
+def test_markdown_table(small_table):
+    md = table1_markdown(small_table, timings=False)
+    assert md.count("\n") == 16 and "J*(s0) paper" in md and "ms" not in md
+
+
+def test_sensitivity_shape_and_monotone_in_slip():
+    s = sensitivity(slips=(0.0, 0.1), sizes=[(4, 5)], runs=100)
+    assert len(s) == 10 and {"grid", "risk", "slip", "J", "finite", "fr_exact", "J_paper"} <= set(s.columns)
+    # more slip never makes the optimal value smaller here (deterministic vs noisy)
+    for _, g in s.groupby("risk"):
+        assert g.sort_values("slip").J.is_monotonic_increasing
+
+
+def test_figures_are_written(tmp_path, small_table):
+    sens = sensitivity(slips=(0.0, 0.1), sizes=[(4, 5)], runs=50)
+    paths = figures.main(tmp_path, table=small_table, sens=sens, quick=True)
+    names = {p.stem for p in paths}
+    assert names == set(figures.FIGURE_NAMES)
+    assert all(p.stat().st_size > 1000 for p in paths)
