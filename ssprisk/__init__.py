@@ -10,6 +10,7 @@ from .bellman import (
     Solution,
     bellman_operator,
     bellman_residual,
+    brute_force,
     evaluate_policy,
     greedy_policy,
     newton,
@@ -21,7 +22,7 @@ from .bellman import (
 )
 from .errors import ConvergenceWarning, IllPosedError, InvalidSSPError, SolverError
 from .mdp import SSP
-from .risk import CVaR, EVaR, Expectation, MeanSemideviation, RiskMeasure, WorstCase, parse_risk
+from .risk import CVaR, EVaR, Expectation, MeanSemideviation, RiskMeasure, WorstCase, coherence_check, parse_risk
 from .rover import RoverGrid, paper_grid
 from .simulate import MonteCarloResult, exact_failure_probability, simulate
 from .wellposed import (
@@ -29,6 +30,7 @@ from .wellposed import (
     Attractor,
     Prop2Bound,
     RobustCertificate,
+    bound_table,
     check_assumption1,
     proposition2_bound,
     robust_attractor,
@@ -66,6 +68,7 @@ __all__ = [
     "WorstCase",
     "MeanSemideviation",
     "parse_risk",
+    "coherence_check",
     "Solution",
     "q_values",
     "bellman_operator",
@@ -77,10 +80,12 @@ __all__ = [
     "policy_iteration",
     "newton",
     "solve",
+    "brute_force",
     "check_assumption1",
     "proposition2_bound",
     "robust_certificate",
     "robust_attractor",
+    "bound_table",
     "AssumptionCheck",
     "Prop2Bound",
     "RobustCertificate",

@@ -74,6 +74,7 @@ __all__ = [
     "policy_iteration",
     "newton",
     "solve",
+    "brute_force",
     "METHODS",
 ]
 
@@ -826,3 +827,38 @@ def solve(ssp: SSP, risk: RiskMeasure, method: str = "pi", **options) -> Solutio
     except KeyError:
         raise ValueError(f"unknown method {method!r}; choose one of {sorted([*METHODS, 'dcp'])}") from None
     return fn(ssp, risk, **options)
+
+
+def brute_force(ssp: SSP, risk: RiskMeasure, *, max_policies: int = 100_000) -> tuple[np.ndarray, int]:
+    """The pointwise best value over *all* stationary policies, by exhaustive enumeration.
+
+    An independent check of Theorem 1(iv) on tiny SSPs: each policy is evaluated exactly
+    (policies with an infinite value are skipped), and the pointwise minimum is returned.
+
+    Returns
+    -------
+    J_best : ndarray of shape (n_states,)
+    n_finite : int
+        How many policies had a finite value.
+
+    Raises
+    ------
+    ValueError
+        If there are more than ``max_policies`` policies.
+    """
+    import itertools
+
+    free = np.flatnonzero(~ssp.is_goal)
+    count = ssp.n_actions**free.size
+    if count > max_policies:
+        raise ValueError(f"{count} stationary policies exceed max_policies = {max_policies}")
+    best = np.full(ssp.n_states, np.inf)
+    n_finite = 0
+    pol = np.zeros(ssp.n_states, dtype=np.int64)
+    for actions in itertools.product(range(ssp.n_actions), repeat=free.size):
+        pol[free] = actions
+        sol = evaluate_policy(ssp, risk, pol, on_failure="return")
+        if sol.converged:
+            n_finite += 1
+            best = np.minimum(best, sol.J)
+    return best, n_finite

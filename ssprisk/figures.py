@@ -12,7 +12,8 @@ from pathlib import Path
 
 import matplotlib
 
-matplotlib.use("Agg")
+if "ipykernel" not in sys.modules:  # scripts and the CLI render off-screen; notebooks keep inline
+    matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -27,6 +28,7 @@ from .wellposed import proposition2_bound, robust_certificate
 __all__ = [
     "plot_policy",
     "fig_policies",
+    "fig_worst_case",
     "fig_convergence",
     "fig_bounds",
     "fig_failure_vs_value",
@@ -36,7 +38,15 @@ __all__ = [
     "FIGURE_NAMES",
 ]
 
-FIGURE_NAMES = ("policies_10x10", "policies_10x20", "vi_convergence", "bounds", "failure_vs_value", "slip_sensitivity")
+FIGURE_NAMES = (
+    "worst_case",
+    "policies_10x10",
+    "policies_10x20",
+    "vi_convergence",
+    "bounds",
+    "failure_vs_value",
+    "slip_sensitivity",
+)
 # colours of: free, obstacle, uncertain obstacle, start, goal
 _CMAP = ListedColormap(["#ffffff", "#4a74c9", "#9ab7ee", "#b9e4b0", "#f5d34b"])
 _DXY = np.array([(1, 0), (-1, 0), (0, 1), (0, -1)])  # E, W, N, S as (dx, dy)
@@ -84,6 +94,25 @@ def fig_policies(M: int = 10, N: int = 10, *, risks=None, slip: float = 0.1):
         sol = solve(grid.ssp, risk, on_failure="return")
         plot_policy(grid, sol.policy, ax=ax, title=f"{risk.name}: J*(s0) = {sol.value_at():.4g}")
     fig.suptitle(f"{M}x{N} rover grid, slip {slip:g} (uniform wind model)", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def fig_worst_case(v=(0.0, 1.0, 2.0, 4.0, 8.0), p=(0.3, 0.3, 0.2, 0.15, 0.05), *, eps=(1.0, 0.7, 0.3, 0.1)):
+    """The dual representation: the worst-case distributions of CVaR and EVaR against p."""
+    v, p = np.asarray(v, float), np.asarray(p, float)
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.0), sharey=True)
+    width = 0.8 / (len(eps) + 1)
+    for ax, cls in zip(axes, (CVaR, EVaR), strict=True):
+        ax.bar(np.arange(v.size) - 0.4 + width / 2, p, width, color="k", alpha=0.35, label="p (nominal)")
+        for i, e in enumerate(eps):
+            r = cls(e)
+            q = r.worst_case(v, p)
+            ax.bar(np.arange(v.size) - 0.4 + width * (i + 1.5), q, width, label=f"eps={e:g}: rho = {r.value(v, p):.3f}")
+        ax.set_xticks(np.arange(v.size), [f"v={x:g}" for x in v])
+        ax.set_title(f"{cls.__name__}: worst-case q of the risk envelope", fontsize=9)
+        ax.legend(fontsize=7)
+    axes[0].set_ylabel("probability")
     fig.tight_layout()
     return fig
 
@@ -184,7 +213,7 @@ def main(out: Path | str = "figures", *, table=None, sens=None, runs: int = 2000
     if sens is None:
         slips = (0.0, 0.1, 0.2) if quick else (0.0, 0.05, 0.1, 0.15, 0.2)
         sens = sensitivity(slips=slips, runs=max(200, runs // 4))
-    paths = []
+    paths = save(fig_worst_case(), out, "worst_case")
     paths += save(fig_policies(10, 10), out, "policies_10x10")
     paths += save(fig_policies(10, 20), out, "policies_10x20")
     paths += save(fig_convergence(), out, "vi_convergence")

@@ -93,6 +93,7 @@ __all__ = [
     "robust_certificate",
     "robust_attractor",
     "Attractor",
+    "bound_table",
 ]
 
 #: A pair "escapes" a set B when rho(1_B) < 1 - ESCAPE_TOL.
@@ -510,3 +511,48 @@ def robust_certificate(
         exact=pos_cost,
         risk=risk,
     )
+
+
+def bound_table(ssps: dict, risks) -> pandas.DataFrame:  # noqa: F821
+    """Proposition 2's bound and the robust bound against the exact values, for several SSPs.
+
+    Parameters
+    ----------
+    ssps : dict of str to SSP
+    risks : sequence of RiskMeasure
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns ``ssp, risk, tau, prop2_bound, J_max, prop2_holds, finite, robust_bound,
+        robust_holds, J_s0``: ``J_max`` is :math:`\\max_s J^*(s)` (``inf`` if infinite).
+    """
+    import pandas as pd
+
+    from .bellman import solve
+
+    rows = []
+    for name, ssp in ssps.items():
+        p2 = proposition2_bound(ssp)
+        for risk in risks:
+            cert = robust_certificate(ssp, risk)
+            if cert.finite:
+                sol = solve(ssp, risk)
+                J_max, J0 = float(sol.J.max()), sol.value_at()
+            else:
+                J_max = J0 = np.inf
+            rows.append(
+                {
+                    "ssp": name,
+                    "risk": risk.name,
+                    "tau": p2.tau_min,
+                    "prop2_bound": p2.bound,
+                    "J_max": J_max,
+                    "prop2_holds": bool(J_max <= p2.bound * (1 + 1e-9)),
+                    "finite": cert.finite,
+                    "robust_bound": cert.bound,
+                    "robust_holds": bool(J_max <= cert.bound * (1 + 1e-9)) if cert.finite else None,
+                    "J_s0": J0,
+                }
+            )
+    return pd.DataFrame(rows)

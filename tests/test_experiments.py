@@ -82,3 +82,17 @@ def test_figures_are_written(tmp_path, small_table):
     names = {p.stem for p in paths}
     assert names == set(figures.FIGURE_NAMES)
     assert all(p.stat().st_size > 1000 for p in paths)
+
+
+def test_figure_files_are_deterministic(tmp_path):
+    a = figures.save(figures.fig_bounds(), tmp_path / "a", "bounds")
+    b = figures.save(figures.fig_bounds(), tmp_path / "b", "bounds")
+    for x, y in zip(a, b, strict=True):
+        assert x.read_bytes() == y.read_bytes()
+
+
+def test_committed_figures_are_the_full_set():
+    from pathlib import Path
+
+    fig_dir = Path(__file__).resolve().parents[1] / "figures"
+    assert {p.name for p in fig_dir.iterdir()} == {f"{n}.{e}" for n in figures.FIGURE_NAMES for e in ("png", "pdf")}
