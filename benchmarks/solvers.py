@@ -1,0 +1,51 @@
+"""VI, PI and Newton on rover grids (issue: 100x100 CVaR_0.3 < 2 s, EVaR_0.7 < 5 s)."""
+
+import warnings
+
+import pandas as pd
+
+import ssprisk
+from ssprisk import CVaR, EVaR, Expectation
+from ssprisk.rover import RoverGrid
+
+from .common import best_of, parse, write
+
+
+def main():
+    args = parse(__doc__)
+    sizes = [10, 30] if args.quick else [10, 30, 100, 300]
+    rows = []
+    for n in sizes:
+        grid = RoverGrid(n, n, seed=1)
+        for risk in (Expectation(), CVaR(0.3), EVaR(0.7)):
+            ref = None
+            for method in ("newton", "pi", "vi"):
+                opts = {"max_iter": 20_000} if method == "vi" else {}
+                if method == "vi" and n >= 300:
+                    opts["max_iter"] = 2000  # capped: VI needs tens of thousands of sweeps here
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", ssprisk.ConvergenceWarning)
+                    t, sol = best_of(ssprisk.solve, grid.ssp, risk, method=method, repeat=3 if n <= 30 else 1, **opts)
+                ref = sol.value_at() if ref is None else ref
+                rows.append(
+                    {
+                        "grid": f"{n}x{n}",
+                        "states": n * n,
+                        "risk": risk.name,
+                        "method": method,
+                        "seconds": t,
+                        "iterations": sol.n_iter,
+                        "converged": sol.converged,
+                        "residual": sol.residual,
+                        "J(s0)": sol.value_at(),
+                        "rel_diff_to_newton": abs(sol.value_at() - ref) / ref,
+                    }
+                )
+    df = pd.DataFrame(rows)
+    write(
+        df, args.out, "solvers", title="Exact solvers on rover grids", x="states", y="seconds", hue=["risk", "method"]
+    )
+
+
+if __name__ == "__main__":
+    main()
