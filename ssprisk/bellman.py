@@ -534,6 +534,18 @@ def _finish(ctx: _Ctx, J, policy, n_iter, residuals, method, status, message, to
     if residuals and residuals[-1] > max(tol, 1e-6) and status == "stable_policy":
         converged = False
     ill = not bool(ctx.finite.all())
+    # J / min cost bounds the expected number of steps under the worst-case kernel: a huge
+    # horizon means a nearly improper worst-case chain, and relative accuracy ~ eps * horizon.
+    pos = ctx.ssp.cost[ctx.unknown]
+    pos = pos[pos > 0]
+    Jf = np.asarray(J)[ctx.unknown] if J is not None else np.zeros(0)
+    horizon = float(Jf.max() / pos.min()) if Jf.size and pos.size else 0.0
+    info["worst_case_horizon"] = horizon
+    if horizon > 1e8:
+        message += (
+            f"; the worst-case chain is nearly improper (about {horizon:.2g} expected steps), so the values "
+            f"are only accurate to about {max(horizon * 1e-16, 1e-12):.0e} relative"
+        )
     if ill:
         converged = False
         message = _illposed_message(ctx.ssp, ctx.risk, ctx.cert) + " Finite values were solved exactly. " + message
@@ -557,6 +569,14 @@ def _finish(ctx: _Ctx, J, policy, n_iter, residuals, method, status, message, to
             raise SolverError(f"{method}: {message}")
         warnings.warn(f"{method}: {message}", ConvergenceWarning, stacklevel=3)
     return sol
+
+
+def _setup(ssp, risk, policy0, tol, max_iter, check_wellposed, on_failure) -> tuple[_Ctx, np.ndarray]:
+    """Validate the options, certify finiteness and pick the starting policy (PI and Newton)."""
+    _check_options(tol, max_iter)
+    ctx = _make_ctx(ssp, risk, check_wellposed=check_wellposed, on_failure=on_failure)
+    pol0 = _default_policy0(ctx, tol) if policy0 is None else ssp.check_policy(policy0)
+    return ctx, pol0
 
 
 def _check_options(tol: float, max_iter: int) -> None:
@@ -732,12 +752,7 @@ def policy_iteration(
     check_wellposed, on_failure
         As in :func:`value_iteration`.
     """
-    _check_options(tol, max_iter)
-    ctx = _make_ctx(ssp, risk, check_wellposed=check_wellposed, on_failure=on_failure)
-    if policy0 is None:
-        pol0 = _default_policy0(ctx, tol)
-    else:
-        pol0 = ssp.check_policy(policy0)
+    ctx, pol0 = _setup(ssp, risk, policy0, tol, max_iter, check_wellposed, on_failure)
     J, pol, n, res, status, msg, inner = _pi_loop(ctx, pol0, tol, max_iter, eval_max_iter)
     if J is None:
         raise IllPosedError(f"policy iteration: the starting policy has an infinite value: {msg}")
@@ -776,9 +791,7 @@ def newton(
     Solution
         ``info["fallbacks"]`` counts the rejected steps.
     """
-    _check_options(tol, max_iter)
-    ctx = _make_ctx(ssp, risk, check_wellposed=check_wellposed, on_failure=on_failure)
-    pol = _default_policy0(ctx, tol) if policy0 is None else ssp.check_policy(policy0)
+    ctx, pol = _setup(ssp, risk, policy0, tol, max_iter, check_wellposed, on_failure)
     J, _, _, status, msg = _evaluate(ctx, pol, None, tol * 1e-2, 200)
     if J is None:
         raise IllPosedError(f"newton: the starting policy has an infinite value: {msg}")

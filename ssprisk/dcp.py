@@ -364,7 +364,7 @@ def solve_dcp(
     *,
     formulation: str = "exact",
     solver: str | None = None,
-    init: str = "expectation",
+    init="expectation",
     upper: float | None = None,
     zeta_bounds: tuple[float, float] | None = None,
     evar_backend: str = "atom",
@@ -385,8 +385,9 @@ def solve_dcp(
     solver : str, optional
         cvxpy solver of the (sub)problems, e.g. ``"CLARABEL"`` (default) or ``"HIGHS"``
         (LPs only) or ``"SCS"``.
-    init : {"expectation", "zero"}
-        Starting point of the convex-concave procedure (both are feasible).
+    init : {"expectation", "zero"} or array_like of shape (n_states,)
+        Starting point of the convex-concave procedure (both named ones are feasible), or a
+        warm start such as a previous solution's ``J``.
     upper, zeta_bounds, evar_backend
         Passed to :func:`build_dcp`.
     max_iter, tau_ini, ep, max_slack, **dccp_options
@@ -411,8 +412,8 @@ def solve_dcp(
     from dccp.problem import DCCP, _suppress_sparse_value_warning
     from dccp.utils import DCCPSettings, NonDCCPError
 
-    if init not in ("expectation", "zero"):
-        raise ValueError(f"init must be 'expectation' or 'zero', got {init!r}")
+    if isinstance(init, str) and init not in ("expectation", "zero"):
+        raise ValueError(f"init must be 'expectation', 'zero' or an array of shape (n_states,), got {init!r}")
     t0 = time.perf_counter()
     prog = build_dcp(
         ssp,
@@ -432,12 +433,16 @@ def solve_dcp(
             raise SolverError(f"the risk-neutral LP failed in {solver}: {exc}") from exc
         status = prog.problem.status
     else:
-        if init == "expectation":
+        if isinstance(init, str) and init == "expectation":
             from .bellman import policy_iteration
 
             J0 = policy_iteration(ssp, Expectation()).J
-        else:
+        elif isinstance(init, str):
             J0 = np.zeros(ssp.n_states)
+        else:  # a warm start, e.g. a previous solution
+            J0 = np.asarray(init, dtype=np.float64)
+            if J0.shape != (ssp.n_states,) or not np.all(np.isfinite(J0)) or np.any(J0 < 0):
+                raise ValueError(f"init must be a finite nonnegative array of shape ({ssp.n_states},)")
         if prog.zeta is not None:
             # EVaR: zeta = 1 makes J~ = J; CVaR: a threshold inside the values' range.
             prog.zeta.value = np.array([1.0 if isinstance(risk, EVaR) else float(np.median(J0))])

@@ -87,7 +87,8 @@ def table1(
         ``J, time_s, n_iter`` — our exact :math:`J^*(s_0)` (policy iteration) and its cost;
         ``finite, bound`` — the robust certificate's verdict and bound;
         ``J_dcp_exact, status_dcp_exact, time_dcp_exact`` and the same for ``paper`` —
-        the two DCP formulations (if ``include_dcp``);
+        the two DCP formulations (if ``include_dcp``), and ``gap_dcp_paper``, the paper
+        formulation's excess over :math:`J^*(s_0)`;
         ``fr_paper_runs`` — failure rate over ``paper_runs`` runs;
         ``fr, fr_lo, fr_hi`` — failure rate over ``runs`` runs and its 95% Wilson interval;
         ``fr_exact`` — the Rao-Blackwellized (exact per map) failure rate;
@@ -110,6 +111,7 @@ def table1(
             if include_dcp:
                 for f in ("exact", "paper"):
                     row[f"J_dcp_{f}"], row[f"status_dcp_{f}"], row[f"time_dcp_{f}"] = _dcp_cell(grid, risk, f)
+                row["gap_dcp_paper"] = row["J_dcp_paper"] - row["J"]  # the relaxation's excess over J*
             pol = np.where(sol.policy >= 0, sol.policy, 0)
             small = simulate(grid, pol, runs=paper_runs, seed=seed + 1000 * k + M * N, exact=False, progress=False)
             big = simulate(grid, pol, runs=runs, seed=seed + 1000 * k + M * N + 1, exact=True, progress=False)

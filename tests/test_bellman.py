@@ -308,3 +308,24 @@ def test_no_warnings_on_regular_solves():
         for r in RISKS:
             solve(ssp, r)
             solve(ssp, r, "newton")
+
+
+def test_newton_safeguard_on_lateral_slip_grids():
+    """5x6 grids with 15% lateral slip under EVaR_0.7: some Newton steps are rejected and
+    replaced by VI sweeps; the answer still matches plain value iteration."""
+    from ssprisk.rover import RoverGrid
+
+    fallbacks = []
+    for seed in range(8):
+        g = RoverGrid(5, 6, slip=0.15, slip_model="lateral", seed=seed)
+        nt = newton(g.ssp, EVaR(0.7))
+        vi = value_iteration(g.ssp, EVaR(0.7), tol=1e-12)
+        assert nt.converged and rel_err(nt.J, vi.J) < 1e-8
+        fallbacks.append(nt.info["fallbacks"])
+    assert max(fallbacks) >= 1  # the safeguard was exercised
+
+
+def test_nearly_improper_chain_is_reported():
+    sol = solve(one_state_example(), CVaR(0.5 + 1e-9))
+    assert sol.converged and sol.info["worst_case_horizon"] > 1e8
+    assert "nearly improper" in sol.message

@@ -130,3 +130,12 @@ def test_solve_dispatches_to_dcp():
     ssp = random_ssp(10, 2, 3, seed=0)
     a = solve(ssp, CVaR(0.3), method="dcp")
     assert a.method == "dcp" and rel(a.J, solve(ssp, CVaR(0.3)).J) < 1e-5
+
+
+def test_warm_start_from_the_solution_converges_at_once():
+    ssp = paper_grid(4, 5).ssp
+    ref = solve(ssp, CVaR(0.3))
+    sol = solve_dcp(ssp, CVaR(0.3), init=ref.J)
+    assert sol.converged and sol.n_iter <= 2 and rel(sol.J, ref.J) < 1e-6
+    with pytest.raises(ValueError, match="init"):
+        solve_dcp(ssp, CVaR(0.3), init=-np.ones(3))

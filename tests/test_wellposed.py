@@ -178,3 +178,13 @@ def test_bad_tau_arguments():
         proposition2_bound(ssp, tau=2)
     with pytest.raises(ValueError, match="below Assumption 1"):
         proposition2_bound(ssp, tau_max=2)
+
+
+@pytest.mark.parametrize("size", [(4, 5), (10, 10)])
+def test_bounds_hold_on_rover_grids(size):
+    from ssprisk.experiments import PAPER_RISKS
+    from ssprisk.rover import paper_grid
+
+    t = ssprisk.bound_table({"g": paper_grid(*size).ssp}, PAPER_RISKS)
+    assert t.finite.all() and t.robust_holds.all()
+    assert t.loc[t.risk == "E", "prop2_holds"].item()
