@@ -127,15 +127,36 @@ class Attractor:
         return len(self.layers) - 1
 
 
-def _reverse_pairs(ssp: SSP) -> sp.csr_array:
-    """Sparse (S, S*A) map from a successor state to the pairs (s, a) that reach it."""
+def _reverse_pairs(ssp: SSP) -> tuple[np.ndarray, np.ndarray]:
+    """CSR-style map from a successor state to the pairs (s, a) that reach it.
+
+    Returns ``(indptr, pairs)``: the flat pair indices ``s*A + a`` with a positive
+    probability of moving to state ``t`` are ``pairs[indptr[t]:indptr[t+1]]``. Cached on
+    the (immutable) SSP, since every attractor computation needs it.
+    """
+    cached = getattr(ssp, "_reverse_pairs_cache", None)
+    if cached is not None:
+        return cached
     S, A, K = ssp.succ.shape
     pos = ssp.prob > 0
-    rows = ssp.succ[pos]
+    rows = ssp.succ[pos].astype(np.int64)
     cols = np.broadcast_to((np.arange(S)[:, None] * A + np.arange(A)[None, :])[:, :, None], (S, A, K))[pos]
     M = sp.csr_array((np.ones(rows.size, dtype=np.int8), (rows, cols)), shape=(S, S * A))
     M.sum_duplicates()
-    return M
+    out = (M.indptr.astype(np.int64), M.indices.astype(np.int64))
+    ssp._reverse_pairs_cache = out
+    return out
+
+
+def _gather(indptr: np.ndarray, data: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """Concatenate ``data[indptr[r]:indptr[r+1]]`` over ``rows``, vectorized."""
+    starts, stops = indptr[rows], indptr[rows + 1]
+    counts = stops - starts
+    total = int(counts.sum())
+    if total == 0:
+        return np.empty(0, dtype=data.dtype)
+    offsets = np.repeat(starts - np.cumsum(counts) + counts, counts)
+    return data[offsets + np.arange(total)]
 
 
 def _attractor(ssp: SSP, escape, *, mode: str, allowed: np.ndarray | None = None) -> Attractor:
@@ -151,7 +172,7 @@ def _attractor(ssp: SSP, escape, *, mode: str, allowed: np.ndarray | None = None
         raise ValueError(f"mode must be 'all' or 'some', got {mode!r}")
     if allowed is None:
         allowed = np.ones((S, A), dtype=bool)
-    rev = _reverse_pairs(ssp)
+    indptr, rev = _reverse_pairs(ssp)
     in_set = ssp.is_goal.copy()
     layer_of = np.full(S, -1, dtype=np.int64)
     layer_of[in_set] = 0
@@ -165,7 +186,7 @@ def _attractor(ssp: SSP, escape, *, mode: str, allowed: np.ndarray | None = None
     k = 0
     while frontier.size:
         k += 1
-        pairs = np.unique(rev[frontier].indices) if frontier.size else np.empty(0, np.int64)
+        pairs = np.unique(_gather(indptr, rev, frontier))
         pairs = pairs[allowed_flat[pairs] & ~in_set[pairs // A]]
         if pairs.size == 0:
             break
@@ -184,8 +205,10 @@ def _attractor(ssp: SSP, escape, *, mode: str, allowed: np.ndarray | None = None
         if joined.size == 0:
             break
         # policy: an allowed, escaping action of minimal score
-        sub = pairs[ok & np.isin(s_of, joined)]
-        sc = score[ok & np.isin(s_of, joined)]
+        is_joined = np.zeros(S, dtype=bool)
+        is_joined[joined] = True
+        pick = ok & is_joined[s_of]
+        sub, sc = pairs[pick], score[pick]
         order = np.lexsort((sc, sub // A))
         sub, first = sub[order], np.r_[True, np.diff(sub[order] // A) != 0]
         policy[sub[first] // A] = sub[first] % A
