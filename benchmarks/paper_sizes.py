@@ -24,7 +24,9 @@ def main():
             row.update(pi_s=t, pi_residual=sol.residual)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", ssprisk.ConvergenceWarning)
-                row["vi_s"], _ = best_of(ssprisk.solve, grid.ssp, risk, method="vi", repeat=1)
+                # VI is capped at 20,000 sweeps: the EVaR_0.3 rows would need far more
+                row["vi_s"], vi = best_of(ssprisk.solve, grid.ssp, risk, method="vi", max_iter=20_000, repeat=1)
+                row["vi_converged"] = vi.converged
             for f in ("exact", "paper"):
                 try:
                     row[f"dcp_{f}_s"], _ = best_of(ssprisk.solve_dcp, grid.ssp, risk, formulation=f, repeat=1)

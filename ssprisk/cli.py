@@ -96,8 +96,7 @@ def _solve(args) -> int:
     grid = RoverGrid(M, N, slip=args.slip, slip_model=args.slip_model, n_uncertain=n_unc, seed=seed)
     risk = args.risk
     cert = robust_certificate(grid.ssp, risk, bound=False)
-    opts = {} if args.method == "dcp" else {"on_failure": "return"}
-    sol = solve(grid.ssp, risk, method=args.method, **opts)
+    sol = solve(grid.ssp, risk, method=args.method, on_failure="return")
     head = f"{M}x{N} rover grid, slip {args.slip:g} ({args.slip_model}), seed {seed}"
     print(f"{head}, risk {risk.name}, method {args.method}")
     print(f"J*(s0) = {sol.value_at():.10g}")

@@ -372,6 +372,7 @@ def solve_dcp(
     tau_ini: float | None = None,
     ep: float = 1e-7,
     max_slack: float = 1e-7,
+    on_failure: str = "raise",
     **dccp_options,
 ) -> Solution:
     """Solve Proposition 3's program with cvxpy (risk-neutral LP) or dccp (CVaR, EVaR).
@@ -393,6 +394,10 @@ def solve_dcp(
     max_iter, tau_ini, ep, max_slack, **dccp_options
         dccp settings (``tau_ini`` defaults to ``10 * n_states``); further options go to
         the solver.
+    on_failure : {"raise", "return"}
+        For infinite values: raise :class:`~ssprisk.IllPosedError`, or return a
+        :class:`~ssprisk.Solution` with ``J = inf`` on the offending states (``nan`` on the
+        others, which the program does not compute) and ``converged=False``.
 
     Returns
     -------
@@ -415,15 +420,30 @@ def solve_dcp(
     if isinstance(init, str) and init not in ("expectation", "zero"):
         raise ValueError(f"init must be 'expectation', 'zero' or an array of shape (n_states,), got {init!r}")
     t0 = time.perf_counter()
-    prog = build_dcp(
-        ssp,
-        risk,
-        formulation=formulation,
-        upper=upper,
-        zeta_bounds=zeta_bounds,
-        solver=solver,
-        evar_backend=evar_backend,
-    )
+    if on_failure not in ("raise", "return"):
+        raise ValueError(f"on_failure must be 'raise' or 'return', got {on_failure!r}")
+    opts = {"upper": upper, "zeta_bounds": zeta_bounds, "solver": solver, "evar_backend": evar_backend}
+    try:
+        prog = build_dcp(ssp, risk, formulation=formulation, **opts)
+    except IllPosedError as exc:
+        if on_failure == "raise":
+            raise
+        J = np.where(exc.certificate.finite_states, np.nan, np.inf)
+        J[ssp.is_goal] = 0.0
+        return Solution(
+            J=J,
+            policy=np.zeros(ssp.n_states, dtype=np.int64),
+            converged=False,
+            n_iter=0,
+            residuals=np.array([]),
+            method="dcp",
+            risk=risk,
+            start=ssp.start,
+            message=str(exc) + " (for the finite values use ssprisk.solve)",
+            status="ill_posed",
+            wall_time=time.perf_counter() - t0,
+            info={"formulation": formulation},
+        )
     solver = solver or "CLARABEL"
     n_iter = 1
     if prog.is_convex:

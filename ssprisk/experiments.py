@@ -35,7 +35,7 @@ def paper_table() -> pd.DataFrame:
 
     Columns ``M, N, risk, J_paper, time_paper_s, n_uncertain, failure_rate_paper``.
     """
-    with files("ssprisk.data").joinpath("table1_paper.csv").open() as fh:
+    with files("ssprisk").joinpath("data", "table1_paper.csv").open() as fh:
         return pd.read_csv(fh)
 
 

@@ -139,3 +139,9 @@ def test_warm_start_from_the_solution_converges_at_once():
     assert sol.converged and sol.n_iter <= 2 and rel(sol.J, ref.J) < 1e-6
     with pytest.raises(ValueError, match="init"):
         solve_dcp(ssp, CVaR(0.3), init=-np.ones(3))
+
+
+def test_ill_posed_dcp_can_return():
+    sol = solve_dcp(one_state_example(), CVaR(0.5), on_failure="return")
+    assert not sol.converged and sol.status == "ill_posed" and sol.J[0] == np.inf
+    assert solve(one_state_example(), CVaR(0.5), method="dcp", on_failure="return").J[0] == np.inf
