@@ -22,7 +22,7 @@ def main():
             for method in ("newton", "pi", "vi"):
                 opts = {"max_iter": 20_000} if method == "vi" else {}
                 if method == "vi" and n >= 300:
-                    opts["max_iter"] = 2000  # capped: VI needs tens of thousands of sweeps here
+                    opts["max_iter"] = 300  # capped: VI would need tens of thousands of sweeps here
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", ssprisk.ConvergenceWarning)
                     t, sol = best_of(ssprisk.solve, grid.ssp, risk, method=method, repeat=3 if n <= 30 else 1, **opts)

@@ -164,10 +164,11 @@ class RiskMeasure(ABC):
         return f"{type(self).__name__}()"
 
     def __eq__(self, other) -> bool:
-        return type(self) is type(other) and repr(self) == repr(other)
+        # equal parameters exactly (repr rounds them for display)
+        return type(self) is type(other) and self.__dict__ == other.__dict__
 
     def __hash__(self) -> int:
-        return hash(repr(self))
+        return hash((type(self).__name__, tuple(sorted(self.__dict__.items()))))
 
 
 class Expectation(RiskMeasure):

@@ -315,3 +315,4 @@ def test_names_and_repr():
     assert EVaR(0.7).name == "EVaR_0.7"
     assert Expectation().name == "E"
     assert CVaR(0.3) != EVaR(0.3) and hash(CVaR(0.3)) == hash(CVaR(0.3))
+    assert CVaR(0.3) != CVaR(0.3000001)  # equality is exact even where the repr rounds
