@@ -123,7 +123,11 @@ def evar_1d(v, p, eps):
     vmax = v[p > 0].max()
     if eps <= p[v == vmax].sum():
         return vmax
-    f = lambda lz: (np.log(np.sum(p * np.exp(np.exp(lz) * (v - vmax)))) - np.log(eps)) / np.exp(lz) + vmax  # noqa: E731
+
+    def f(lz):
+        with np.errstate(over="ignore", invalid="ignore"):  # the far ends of the bracket over/underflow
+            return (np.log(np.sum(p * np.exp(np.exp(lz) * (v - vmax)))) - np.log(eps)) / np.exp(lz) + vmax
+
     best = min(
         minimize_scalar(f, bounds=(a, a + 4), method="bounded", options={"xatol": 1e-12}).fun
         for a in np.arange(-14, 14, 2.0)
