@@ -290,6 +290,16 @@ def _make_ctx(ssp: SSP, risk: RiskMeasure, *, check_wellposed: bool, on_failure:
         raise ValueError(f"on_failure must be 'raise' or 'return', got {on_failure!r}")
     t0 = time.perf_counter()
     S = ssp.n_states
+    trap = _zero_cost_trap(ssp)
+    if trap.size:
+        shown = ", ".join(str(int(x)) for x in trap[:10]) + (", ..." if trap.size > 10 else "")
+        warnings.warn(
+            f"states {shown} can avoid the goal forever using zero-cost actions: Assumption 1 fails there and "
+            "the Bellman equation can have several solutions (value iteration from 0 finds the smallest, policy "
+            "iteration the value of the proper policies). Give those actions a positive cost to make it unique.",
+            ConvergenceWarning,
+            stacklevel=3,
+        )
     if not check_wellposed:
         return _Ctx(ssp, risk, np.ones(S, bool), None, None, t0)
     cert = robust_certificate(ssp, risk, bound=False)
@@ -307,6 +317,24 @@ def _make_ctx(ssp: SSP, risk: RiskMeasure, *, check_wellposed: bool, on_failure:
     elif on_failure == "raise":
         raise IllPosedError(msg, states=off, certificate=cert)
     return _Ctx(ssp, risk, cert.finite_states.copy(), cert.allowed, cert, t0)
+
+
+def _zero_cost_trap(ssp: SSP) -> np.ndarray:
+    """Non-goal states from which zero-cost actions can keep the process off the goal forever.
+
+    The greatest set T with: every s in T has an action of cost 0 whose successors all lie
+    in T. Empty for the usual SSPs with positive costs (checked first, at no cost).
+    """
+    zero = (ssp.cost == 0) & ~ssp.is_goal[:, None]
+    if not zero.any():
+        return np.empty(0, dtype=np.int64)
+    T = zero.any(axis=1)
+    while True:
+        inside = np.all(T[ssp.succ] | (ssp.prob <= 0), axis=-1)  # (S, A): support within T
+        new = T & np.any(zero & inside, axis=1)
+        if np.array_equal(new, T):
+            return np.flatnonzero(T)
+        T = new
 
 
 def _illposed_message(ssp: SSP, risk: RiskMeasure, cert: RobustCertificate) -> str:

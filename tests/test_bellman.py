@@ -329,3 +329,13 @@ def test_nearly_improper_chain_is_reported():
     sol = solve(one_state_example(), CVaR(0.5 + 1e-9))
     assert sol.converged and sol.info["worst_case_horizon"] > 1e8
     assert "nearly improper" in sol.message
+
+
+def test_zero_cost_cycle_is_flagged():
+    # state 0: a zero-cost self-loop, or the goal at cost 1; Bellman has the solutions J(0) in [0, 1]
+    succ = np.array([[[0], [1]], [[1], [1]]])
+    ssp = ssprisk.SSP(succ, np.ones((2, 2, 1)), [[0.0, 1.0], [0.0, 0.0]], goal=1, start=0)
+    with pytest.warns(ssprisk.ConvergenceWarning, match="zero-cost actions"):
+        assert value_iteration(ssp, CVaR(0.3)).value_at() == 0.0
+    with pytest.warns(ssprisk.ConvergenceWarning, match="several solutions"):
+        assert policy_iteration(ssp, CVaR(0.3)).value_at() == 1.0
