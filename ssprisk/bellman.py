@@ -60,7 +60,7 @@ import scipy.sparse.linalg as spla
 from .errors import ConvergenceWarning, IllPosedError, SolverError
 from .mdp import SSP
 from .risk import Expectation, RiskMeasure
-from .wellposed import RobustCertificate, robust_attractor, robust_certificate
+from .wellposed import RobustCertificate, _attractor, _graph_escape, robust_attractor, robust_certificate
 
 __all__ = [
     "Solution",
@@ -484,8 +484,9 @@ def _default_policy0(ctx: _Ctx, tol: float) -> np.ndarray:
     if isinstance(risk, Expectation):
         return robust_pol
     ectx = _Ctx(ssp, Expectation(), ctx.finite, ctx.allowed, None, ctx.t0)
-    e_cert = robust_certificate(ssp, Expectation(), bound=False)
-    pol = np.where(e_cert.policy >= 0, e_cert.policy, 0)
+    # a proper policy for the expectation: the graph attractor's (some successor moves closer)
+    e_att = _attractor(ssp, _graph_escape(ssp), mode="some")
+    pol = np.where(e_att.policy >= 0, e_att.policy, 0)
     if ctx.allowed is not None:
         pol = np.where(ctx.allowed[np.arange(ssp.n_states), pol], pol, robust_pol)
     J, *_ = _pi_loop(ectx, pol, tol, 100, eval_iter=5)

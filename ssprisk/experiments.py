@@ -175,8 +175,11 @@ def sensitivity(
     Returns
     -------
     pandas.DataFrame
-        Columns ``grid, risk, slip, J, finite, fr_exact, J_paper, fr_paper``; ``J`` is
-        ``inf`` where the certificate says the value is infinite.
+        Columns ``grid, risk, slip, J, finite, rel_accuracy, fr_exact, J_paper, fr_paper``;
+        ``J`` is ``inf`` where the certificate says the value is infinite, and
+        ``rel_accuracy`` estimates its relative accuracy in double precision (the worst-case
+        chain's expected number of steps times the machine epsilon): values near 1e17, as for
+        EVaR_0.3 at slip 0.2, carry no correct digit.
     """
     ref = paper_table()
     rows = []
@@ -195,6 +198,8 @@ def sensitivity(
                         "slip": slip,
                         "J": sol.value_at(),
                         "finite": bool(np.isfinite(sol.value_at())),
+                        # ~ expected steps of the worst-case chain times the float epsilon
+                        "rel_accuracy": max(sol.info.get("worst_case_horizon", 0.0), 1.0) * np.finfo(float).eps,
                         "fr_exact": mc.exact_failure,
                         "J_paper": float(p.J_paper.iloc[0]) if len(p) else np.nan,
                         "fr_paper": float(p.failure_rate_paper.iloc[0]) if len(p) else np.nan,

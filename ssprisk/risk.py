@@ -298,7 +298,9 @@ class EVaR(RiskMeasure):
         if idx.size:
             vi, pi = v2[idx], p2[idx]
             r = (vmax[idx] - vmin[idx])[:, None]
-            y = np.where(pi > 0, (vi - vmax[idx][:, None]) / r, -1.0)  # in [-1, 0]
+            # scaled values in [-1, 0]; zero-probability atoms (which may lie far outside the
+            # support's range) are set to -1 without being divided
+            y = np.divide(vi - vmax[idx][:, None], r, out=np.full_like(vi, -1.0), where=pi > 0)
             with np.errstate(divide="ignore"):
                 logp = np.where(pi > 0, np.log(pi), -np.inf)
             t, qi = self._root(y, pi, logp)
@@ -363,9 +365,12 @@ class EVaR(RiskMeasure):
             dg = t * t * var  # d KL / d log t
             with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
                 new = logt - g / dg
-            bad = ~np.isfinite(new) | (new <= lo) | (new >= hi)
-            new = np.where(bad, 0.5 * (lo + hi), new)
-            done = (np.abs(new - logt) <= self.rtol) | (g == 0) | (hi - lo <= self.rtol)
+            # A Newton step that leaves the bracket goes halfway to the violated end instead
+            # (bisection of the whole initial bracket would need ~50 steps).
+            new = np.where(np.isfinite(new), new, 0.5 * (lo + hi))
+            new = np.where(new >= hi, 0.5 * (logt + hi), np.where(new <= lo, 0.5 * (logt + lo), new))
+            # |g| tiny: the value (stationary in t) is already exact to round-off
+            done = (np.abs(new - logt) <= self.rtol) | (np.abs(g) <= 1e-15 * target) | (hi - lo <= self.rtol)
             logt_all[rows] = new
             if done.all():
                 break

@@ -418,8 +418,8 @@ class RobustCertificate:
     ----------
     finite : bool
         Whether :math:`J^*` is finite at every state.
-    all_policies_finite : bool
-        Whether every policy has a finite value.
+    all_policies_finite : bool or None
+        Whether every policy has a finite value (None when computed with ``bound=False``).
     bound : float
         An upper bound on :math:`J^*` at every state (``inf`` when none applies).
     all_policies_bound : float
@@ -442,7 +442,7 @@ class RobustCertificate:
     """
 
     finite: bool
-    all_policies_finite: bool
+    all_policies_finite: bool | None
     bound: float
     all_policies_bound: float
     tau: int | None
@@ -467,8 +467,8 @@ def robust_certificate(
     ssp : SSP
     risk : RiskMeasure
     bound : bool, optional
-        Compute the bounds (default True). Deciding finiteness alone is cheaper
-        (the solvers use ``bound=False``).
+        Compute the bounds and the all-policies verdict (default True). Deciding
+        finiteness alone is cheaper (the solvers use ``bound=False``).
     tau_max : int, optional
         The bound is minimized over :math:`\tau \in [\tau, \tau_{\max}]` (default
         ``2 * tau + 10``).
@@ -499,8 +499,9 @@ def robust_certificate(
     finite = bool(F.all())
     off = np.flatnonzero(~F)
     pos_cost = bool(np.all(ssp.cost[~ssp.is_goal] > 0)) if S > 1 else True
-    att_all = _attractor(ssp, escape, mode="all")
-    all_finite = att_all.covers
+    # The all-policies verdict costs a second attractor; the solvers (bound=False) skip it.
+    att_all = _attractor(ssp, escape, mode="all") if bound else None
+    all_finite = att_all.covers if bound else None
     b = b_all = np.inf
     u_bar = 1.0
     if bound:
