@@ -58,7 +58,7 @@ import scipy.sparse.csgraph as csgraph
 import scipy.sparse.linalg as spla
 
 from .errors import ConvergenceWarning, IllPosedError, SolverError
-from .mdp import SSP
+from .mdp import SSP, restricted_system
 from .risk import Expectation, RiskMeasure
 from .wellposed import RobustCertificate, _attractor, _graph_escape, robust_attractor, robust_certificate
 
@@ -383,17 +383,8 @@ def _linear_solve(ctx: _Ctx, policy: np.ndarray, q: np.ndarray) -> tuple[np.ndar
             None,
             f"the worst-case kernel is improper: {int(bad.sum())} state(s) (e.g. {first}) cannot reach the goal",
         )
-    idx = np.flatnonzero(unk)
-    pos = np.full(S, -1)
-    pos[idx] = np.arange(idx.size)
-    K = succ.shape[1]
-    sc = succ[idx].ravel()
-    qq = q[idx].ravel()
-    r = np.repeat(np.arange(idx.size), K)
-    inside = (pos[sc] >= 0) & (qq != 0)
+    idx, A = restricted_system(succ, q, unk)
     n = idx.size
-    M = sp.csr_array((qq[inside], (r[inside], pos[sc[inside]])), shape=(n, n))
-    A = sp.eye_array(n, format="csr") - M
     b = ssp.cost[idx, policy[idx]]
     with warnings.catch_warnings():
         warnings.simplefilter("error", spla.MatrixRankWarning)
@@ -403,7 +394,7 @@ def _linear_solve(ctx: _Ctx, policy: np.ndarray, q: np.ndarray) -> tuple[np.ndar
             elif n == 1:
                 x = b / A.toarray()[0]
             else:
-                x = spla.spsolve(A.tocsc(), b)
+                x = spla.spsolve(A, b)
         except (spla.MatrixRankWarning, RuntimeError) as exc:  # singular to working precision
             return None, f"the worst-case linear system is singular ({exc})"
     x = np.atleast_1d(np.asarray(x, dtype=np.float64))

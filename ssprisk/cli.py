@@ -121,7 +121,7 @@ def _reproduce(args) -> int:
     import pandas as pd
 
     from . import figures
-    from .experiments import paper_claims, sensitivity, table1, table1_markdown
+    from .experiments import QUICK_SLIPS, SLIPS, paper_claims, sensitivity, table1, table1_markdown
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -129,7 +129,7 @@ def _reproduce(args) -> int:
     t0 = time.perf_counter()
     table = table1(runs=runs, include_dcp=not args.no_dcp and not args.quick)
     claims = paper_claims(table)
-    slips = (0.0, 0.1, 0.2) if args.quick else (0.0, 0.05, 0.1, 0.15, 0.2)
+    slips = QUICK_SLIPS if args.quick else SLIPS
     sens = sensitivity(slips=slips, runs=200 if args.quick else 2000)
     table.to_csv(out / "table1.csv", index=False)
     sens.to_csv(out / "sensitivity.csv", index=False)

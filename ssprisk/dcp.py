@@ -417,8 +417,13 @@ def solve_dcp(
     from dccp.problem import DCCP, _suppress_sparse_value_warning
     from dccp.utils import DCCPSettings, NonDCCPError
 
-    if isinstance(init, str) and init not in ("expectation", "zero"):
-        raise ValueError(f"init must be 'expectation', 'zero' or an array of shape (n_states,), got {init!r}")
+    if isinstance(init, str):
+        if init not in ("expectation", "zero"):
+            raise ValueError(f"init must be 'expectation', 'zero' or an array of shape (n_states,), got {init!r}")
+    else:  # a warm start, e.g. a previous solution: check it before building the program
+        init = np.asarray(init, dtype=np.float64)
+        if init.shape != (ssp.n_states,) or not np.all(np.isfinite(init)) or np.any(init < 0):
+            raise ValueError(f"init must be a finite nonnegative array of shape ({ssp.n_states},)")
     t0 = time.perf_counter()
     if on_failure not in ("raise", "return"):
         raise ValueError(f"on_failure must be 'raise' or 'return', got {on_failure!r}")
@@ -459,10 +464,8 @@ def solve_dcp(
             J0 = policy_iteration(ssp, Expectation()).J
         elif isinstance(init, str):
             J0 = np.zeros(ssp.n_states)
-        else:  # a warm start, e.g. a previous solution
-            J0 = np.asarray(init, dtype=np.float64)
-            if J0.shape != (ssp.n_states,) or not np.all(np.isfinite(J0)) or np.any(J0 < 0):
-                raise ValueError(f"init must be a finite nonnegative array of shape ({ssp.n_states},)")
+        else:
+            J0 = init
         if prog.zeta is not None:
             # EVaR: zeta = 1 makes J~ = J; CVaR: a threshold inside the values' range.
             prog.zeta.value = np.array([1.0 if isinstance(risk, EVaR) else float(np.median(J0))])

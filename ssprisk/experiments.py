@@ -26,6 +26,10 @@ from .wellposed import robust_certificate
 
 __all__ = ["PAPER_RISKS", "paper_table", "table1", "paper_claims", "sensitivity", "table1_markdown"]
 
+#: Slip probabilities of the sensitivity study (full run, and ``--quick``).
+SLIPS = (0.0, 0.05, 0.1, 0.15, 0.2)
+QUICK_SLIPS = (0.0, 0.1, 0.2)
+
 #: The five risk measures of Table 1, in the paper's order.
 PAPER_RISKS: tuple[RiskMeasure, ...] = (Expectation(), CVaR(0.7), CVaR(0.3), EVaR(0.7), EVaR(0.3))
 
@@ -97,9 +101,7 @@ def table1(
     ref = paper_table()
     rows = []
     for M, N in sizes:
-        grid = paper_grid(M, N, slip=slip, slip_model=slip_model) if (M, N) in dict.fromkeys(PAPER_SIZES) else None
-        if grid is None:
-            raise ValueError(f"no paper grid of size {M}x{N}")
+        grid = paper_grid(M, N, slip=slip, slip_model=slip_model)  # raises for a size not in Table 1
         for k, risk in enumerate(risks):
             row = {"grid": f"{M}x{N}", "risk": risk.name, "n_uncertain": len(grid.uncertain)}
             cert = robust_certificate(grid.ssp, risk)
@@ -163,7 +165,7 @@ def paper_claims(table: pd.DataFrame) -> pd.DataFrame:
 
 def sensitivity(
     *,
-    slips=(0.0, 0.05, 0.1, 0.15, 0.2),
+    slips=SLIPS,
     sizes=PAPER_SIZES,
     risks=PAPER_RISKS,
     slip_model: str = "uniform",

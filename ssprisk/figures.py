@@ -206,12 +206,12 @@ def main(out: Path | str = "figures", *, table=None, sens=None, runs: int = 2000
     ``table`` and ``sens`` (from :func:`ssprisk.table1` and :func:`ssprisk.sensitivity`) are
     computed when not given, with ``runs`` Monte Carlo runs.
     """
-    from .experiments import sensitivity, table1
+    from .experiments import QUICK_SLIPS, SLIPS, sensitivity, table1
 
     if table is None:
         table = table1(runs=runs, include_dcp=False)
     if sens is None:
-        slips = (0.0, 0.1, 0.2) if quick else (0.0, 0.05, 0.1, 0.15, 0.2)
+        slips = QUICK_SLIPS if quick else SLIPS
         sens = sensitivity(slips=slips, runs=max(200, runs // 4))
     paths = save(fig_worst_case(), out, "worst_case")
     paths += save(fig_policies(10, 10), out, "policies_10x10")

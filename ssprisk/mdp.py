@@ -103,6 +103,37 @@ def _canonicalize(succ: np.ndarray, prob: np.ndarray, n_states: int) -> tuple[np
     return np.ascontiguousarray(succ, dtype=idx_dtype), np.ascontiguousarray(prob, dtype=np.float64)
 
 
+def restricted_system(succ: np.ndarray, weight: np.ndarray, unknown: np.ndarray) -> tuple[np.ndarray, sp.csc_array]:
+    """The matrix :math:`I - W` on the ``unknown`` states, from padded successor lists.
+
+    ``W[s, s']`` is the total ``weight`` that row ``s`` puts on successor ``s'``; successors
+    outside ``unknown`` (the goal, absorbing cells) drop out, as in every absorbing-chain
+    system :math:`(I - W_{UU}) x = b`.
+
+    Parameters
+    ----------
+    succ, weight : ndarray of shape (S, K)
+    unknown : ndarray of bool, shape (S,)
+
+    Returns
+    -------
+    idx : ndarray of int, shape (n,)
+        The unknown states, in order.
+    A : scipy.sparse.csc_array of shape (n, n)
+    """
+    S, K = succ.shape
+    idx = np.flatnonzero(unknown)
+    n = idx.size
+    pos = np.full(S, -1)
+    pos[idx] = np.arange(n)
+    sc = succ[idx].ravel()
+    w = weight[idx].ravel()
+    r = np.repeat(np.arange(n), K)
+    inside = (pos[sc] >= 0) & (w != 0)
+    M = sp.csr_array((w[inside], (r[inside], pos[sc[inside]])), shape=(n, n))
+    return idx, (sp.eye_array(n, format="csr") - M).tocsc()
+
+
 class SSP:
     r"""A transient (stochastic-shortest-path) MDP, the paper's Definition 1.
 

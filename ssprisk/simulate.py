@@ -25,9 +25,9 @@ import sys
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from .mdp import restricted_system
 from .rover import RoverGrid
 
 __all__ = ["MonteCarloResult", "simulate", "exact_failure_probability", "wilson_interval"]
@@ -90,19 +90,11 @@ def _absorbing_failure(ssp, policy: np.ndarray, blocked: np.ndarray) -> np.ndarr
     S = ssp.n_states
     rows = np.arange(S)
     succ, prob = ssp.succ[rows, policy], ssp.prob[rows, policy]
-    trans = ~blocked & ~ssp.is_goal
-    idx = np.flatnonzero(trans)
-    pos = np.full(S, -1)
-    pos[idx] = np.arange(idx.size)
-    sc, pr = succ[idx], prob[idx]
-    b = (pr * blocked[sc]).sum(axis=1)
-    r = np.repeat(np.arange(idx.size), sc.shape[1])
-    inside = pos[sc.ravel()] >= 0
-    M = sp.csr_array((pr.ravel()[inside], (r[inside], pos[sc.ravel()[inside]])), shape=(idx.size, idx.size))
+    idx, A = restricted_system(succ, prob, ~blocked & ~ssp.is_goal)
+    b = (prob[idx] * blocked[succ[idx]]).sum(axis=1)
     x = np.zeros(S)
     x[blocked] = 1.0
     if idx.size:
-        A = (sp.eye_array(idx.size, format="csc") - M.tocsc()).tocsc()
         sol = spla.spsolve(A, b) if idx.size > 1 else b / A.toarray()[0]
         x[idx] = np.clip(np.atleast_1d(sol), 0.0, 1.0)
     return x
