@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse.linalg as spla
 
+from .bellman import _reachers
 from .mdp import restricted_system
 from .rover import RoverGrid
 
@@ -90,7 +91,11 @@ def _absorbing_failure(ssp, policy: np.ndarray, blocked: np.ndarray) -> np.ndarr
     S = ssp.n_states
     rows = np.arange(S)
     succ, prob = ssp.succ[rows, policy], ssp.prob[rows, policy]
-    idx, A = restricted_system(succ, prob, ~blocked & ~ssp.is_goal)
+    # States that reach neither the goal nor a collision loop forever (time-outs): their failure
+    # probability is 0, and leaving them in would make the system singular.
+    trans = ~blocked & ~ssp.is_goal
+    trans &= _reachers(succ, prob, trans, blocked | ssp.is_goal)
+    idx, A = restricted_system(succ, prob, trans)
     b = (prob[idx] * blocked[succ[idx]]).sum(axis=1)
     x = np.zeros(S)
     x[blocked] = 1.0

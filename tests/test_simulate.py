@@ -56,6 +56,9 @@ def test_timeouts_are_reported_separately():
     pol = np.ones(12, dtype=int)  # always West: never reaches the goal
     mc = simulate(g, pol, runs=20, seed=0, max_steps=30, exact=False, progress=False)
     assert mc.timeout_rate == 1.0 and mc.failure_rate == 0.0 and np.isnan(mc.exact_failure)
+    # the exact failure probability of a policy that loops forever is 0, not a singular solve
+    assert exact_failure_probability(g, pol) == 0.0
+    assert simulate(g, pol, runs=20, seed=0, max_steps=30, progress=False).exact_failure == 0.0
 
 
 def test_simulation_is_reproducible():
