@@ -55,12 +55,12 @@ from typing import Literal
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
-import scipy.sparse.linalg as spla
 
 from .errors import ConvergenceWarning, IllPosedError, SolverError
+from .linalg import AbsorbingSolver, SingularSystemError, resolve_linear_solver
 from .mdp import SSP, restricted_system
 from .risk import Expectation, RiskMeasure
-from .wellposed import RobustCertificate, _attractor, _graph_escape, robust_attractor, robust_certificate
+from .wellposed import RobustCertificate, robust_attractor, robust_certificate
 
 __all__ = [
     "Solution",
@@ -272,6 +272,7 @@ class _Ctx:
     allowed: np.ndarray | None  # (S, A) actions kept inside the finite states, None = all
     cert: RobustCertificate | None
     t0: float
+    lin: AbsorbingSolver = field(default_factory=AbsorbingSolver)
 
     @property
     def unknown(self) -> np.ndarray:
@@ -281,7 +282,9 @@ class _Ctx:
         return np.where(self.finite, J, np.inf)
 
 
-def _make_ctx(ssp: SSP, risk: RiskMeasure, *, check_wellposed: bool, on_failure: OnFailure) -> _Ctx:
+def _make_ctx(
+    ssp: SSP, risk: RiskMeasure, *, check_wellposed: bool, on_failure: OnFailure, linear_solver: str = "auto"
+) -> _Ctx:
     if not isinstance(ssp, SSP):
         raise TypeError(f"ssp must be an ssprisk.SSP, got {type(ssp).__name__}")
     if not isinstance(risk, RiskMeasure):
@@ -290,6 +293,7 @@ def _make_ctx(ssp: SSP, risk: RiskMeasure, *, check_wellposed: bool, on_failure:
         raise ValueError(f"on_failure must be 'raise' or 'return', got {on_failure!r}")
     t0 = time.perf_counter()
     S = ssp.n_states
+    lin = AbsorbingSolver(backend=resolve_linear_solver(linear_solver, int((~ssp.is_goal).sum())))
     trap = _zero_cost_trap(ssp)
     if trap.size:
         shown = ", ".join(str(int(x)) for x in trap[:10]) + (", ..." if trap.size > 10 else "")
@@ -301,10 +305,10 @@ def _make_ctx(ssp: SSP, risk: RiskMeasure, *, check_wellposed: bool, on_failure:
             stacklevel=3,
         )
     if not check_wellposed:
-        return _Ctx(ssp, risk, np.ones(S, bool), None, None, t0)
+        return _Ctx(ssp, risk, np.ones(S, bool), None, None, t0, lin)
     cert = robust_certificate(ssp, risk, bound=False)
     if cert.finite:
-        return _Ctx(ssp, risk, np.ones(S, bool), None, cert, t0)
+        return _Ctx(ssp, risk, np.ones(S, bool), None, cert, t0, lin)
     off = cert.offending_states
     msg = _illposed_message(ssp, risk, cert)
     if not cert.exact:
@@ -316,7 +320,7 @@ def _make_ctx(ssp: SSP, risk: RiskMeasure, *, check_wellposed: bool, on_failure:
         )
     elif on_failure == "raise":
         raise IllPosedError(msg, states=off, certificate=cert)
-    return _Ctx(ssp, risk, cert.finite_states.copy(), cert.allowed, cert, t0)
+    return _Ctx(ssp, risk, cert.finite_states.copy(), cert.allowed, cert, t0, lin)
 
 
 def _zero_cost_trap(ssp: SSP) -> np.ndarray:
@@ -365,10 +369,14 @@ def _reachers(succ: np.ndarray, weight: np.ndarray, src: np.ndarray, is_goal: np
     return out[:S]
 
 
-def _linear_solve(ctx: _Ctx, policy: np.ndarray, q: np.ndarray) -> tuple[np.ndarray | None, str]:
+def _linear_solve(
+    ctx: _Ctx, policy: np.ndarray, q: np.ndarray, x0: np.ndarray | None = None, rtol: float = 1e-13
+) -> tuple[np.ndarray | None, str]:
     """Solve (I - Q) J = c_policy on the unknown states; Q puts ``q`` on the policy's successors.
 
-    Returns (J, "") or (None, reason) when the kernel is improper (singular system).
+    ``x0`` (shape (S,)) warm-starts an iterative backend, which stops at the relative
+    residual ``rtol`` (see :func:`ssprisk.linalg.solve_absorbing`). Returns (J, "") or
+    (None, reason) when the kernel is improper (singular system).
     """
     ssp = ctx.ssp
     S = ssp.n_states
@@ -384,26 +392,26 @@ def _linear_solve(ctx: _Ctx, policy: np.ndarray, q: np.ndarray) -> tuple[np.ndar
             f"the worst-case kernel is improper: {int(bad.sum())} state(s) (e.g. {first}) cannot reach the goal",
         )
     idx, A = restricted_system(succ, q, unk)
-    n = idx.size
     b = ssp.cost[idx, policy[idx]]
-    with warnings.catch_warnings():
-        warnings.simplefilter("error", spla.MatrixRankWarning)
-        try:
-            if n == 0:
-                x = np.zeros(0)
-            elif n == 1:
-                x = b / A.toarray()[0]
-            else:
-                x = spla.spsolve(A, b)
-        except (spla.MatrixRankWarning, RuntimeError) as exc:  # singular to working precision
-            return None, f"the worst-case linear system is singular ({exc})"
-    x = np.atleast_1d(np.asarray(x, dtype=np.float64))
+    try:
+        x = ctx.lin.solve(A, b, x0=None if x0 is None else x0[idx], rtol=rtol)
+    except SingularSystemError as exc:  # singular to working precision
+        return None, f"the worst-case linear system is singular ({exc})"
     if not np.all(np.isfinite(x)):
         return None, "the worst-case linear system gave non-finite values (nearly improper kernel)"
     J = np.zeros(S)
     J[idx] = np.maximum(x, 0.0)  # the exact solution is >= 0; clip round-off
     J[~ctx.finite] = 0.0
     return J, ""
+
+
+def _forcing(res: float, tol: float) -> float:
+    """Relative accuracy asked of an iterative linear solve at Bellman residual ``res``.
+
+    An inexact Newton forcing term: loose while far from the solution, and tight enough at
+    the end (a tenth of the target) that the linear error never limits the final residual.
+    """
+    return max(0.1 * tol, 1e-3 * res)
 
 
 def _policy_values(ctx: _Ctx, J: np.ndarray, policy: np.ndarray, *, with_q: bool):
@@ -452,7 +460,7 @@ def _evaluate(ctx: _Ctx, policy: np.ndarray, J0: np.ndarray | None, tol: float, 
         residuals.append(res)
         if res <= tol:
             return J, it, residuals, "optimal", f"converged in {it} Newton step(s) ({fallbacks} fallback(s))"
-        Jn, reason = _linear_solve(ctx, policy, q)
+        Jn, reason = _linear_solve(ctx, policy, q, x0=J, rtol=_forcing(res, tol))
         if Jn is None:
             costs_pos = bool(np.all(ssp.cost[np.flatnonzero(unk), policy[unk]] > 0))
             if costs_pos and "improper" in reason:
@@ -466,40 +474,67 @@ def _evaluate(ctx: _Ctx, policy: np.ndarray, J0: np.ndarray | None, tol: float, 
     return J, max_iter, residuals, "max_iter", f"policy evaluation did not reach tol={tol:g} in {max_iter} steps"
 
 
-def _default_policy0(ctx: _Ctx, tol: float) -> np.ndarray:
-    """A proper starting policy: the risk-neutral optimum if robustly proper, else the
-    robust attractor's policy (proper by construction)."""
-    ssp, risk = ctx.ssp, ctx.risk
-    cert = ctx.cert if ctx.cert is not None else robust_certificate(ssp, risk, bound=False)
-    robust_pol = np.where(cert.policy >= 0, cert.policy, 0)
-    if isinstance(risk, Expectation):
-        return robust_pol
-    ectx = _Ctx(ssp, Expectation(), ctx.finite, ctx.allowed, None, ctx.t0)
-    # a proper policy for the expectation: the graph attractor's (some successor moves closer)
-    e_att = _attractor(ssp, _graph_escape(ssp), mode="some")
-    pol = np.where(e_att.policy >= 0, e_att.policy, 0)
-    if ctx.allowed is not None:
-        pol = np.where(ctx.allowed[np.arange(ssp.n_states), pol], pol, robust_pol)
-    J, *_ = _pi_loop(ectx, pol, tol, 100, eval_iter=5)
-    if J is None:
-        return robust_pol
-    pol_e = _bellman(ectx, J)[1]
-    allowed = np.zeros((ssp.n_states, ssp.n_actions), dtype=bool)
-    allowed[np.arange(ssp.n_states), pol_e] = True
-    if ctx.allowed is not None:
-        allowed &= ctx.allowed
-    att = robust_attractor(ssp, risk, mode="some", allowed=allowed)
-    if np.all(att.layer_of[ctx.finite] >= 0):
-        return pol_e
-    return robust_pol
+def _shortest_path_policy(ssp: SSP, allowed: np.ndarray | None) -> np.ndarray:
+    """Greedy policy of the deterministic shortest-path distances (-1 where undefined).
+
+    Each action is relaxed to its most likely successor at cost c(s, a); Dijkstra from the
+    goal on the reversed graph (scipy.sparse.csgraph) gives distances d, and each state takes
+    the action minimizing the one-step look-ahead c(s, a) + E[d(s')]. On rover-like maps this
+    is close to the optimal policy, for a cost of O(S log S).
+    """
+    S, A = ssp.n_states, ssp.n_actions
+    ok = np.ones((S, A), dtype=bool) if allowed is None else allowed.copy()
+    ok &= ~ssp.is_goal[:, None]
+    main = np.take_along_axis(ssp.succ, ssp.prob.argmax(axis=-1)[..., None], axis=-1)[..., 0]  # (S, A)
+    s_idx, a_idx = np.nonzero(ok)
+    # zero costs would be dropped as missing edges by csgraph; a tiny weight keeps them
+    w = np.maximum(ssp.cost[s_idx, a_idx], 1e-12)
+    G = sp.csr_array((w, (main[s_idx, a_idx], s_idx)), shape=(S, S))
+    d = csgraph.dijkstra(G, directed=True, indices=np.flatnonzero(ssp.is_goal), min_only=True)
+    dw = np.where(np.isfinite(d), d, 0.0)
+    look = ssp.cost + np.einsum("sak,sak->sa", ssp.prob, dw[ssp.succ])
+    reach = np.isfinite(d)[ssp.succ] | (ssp.prob <= 0)
+    look = np.where(ok & np.all(reach, axis=-1), look, np.inf)
+    pol = np.argmin(look, axis=1)
+    return np.where(np.isfinite(look[np.arange(S), pol]) & np.isfinite(d), pol, -1)
 
 
-def _pi_loop(ctx: _Ctx, policy: np.ndarray, tol: float, max_iter: int, eval_iter: int = 200):
-    """Policy iteration. Returns (J, policy, n_iter, residuals, status, message, inner)."""
+def _default_policy0(ctx: _Ctx) -> np.ndarray:
+    """A starting policy: the shortest-path policy (see :func:`_shortest_path_policy`),
+    completed by the certificate's robust-attractor policy where it is undefined.
+
+    The shortest-path policy need not be robustly proper; the solvers then restart from
+    :func:`_robust_policy0` (proper by construction).
+    """
+    pol = _shortest_path_policy(ctx.ssp, ctx.allowed)
+    return np.where(pol >= 0, pol, _robust_policy0(ctx))
+
+
+def _robust_policy0(ctx: _Ctx) -> np.ndarray:
+    """The robust attractor's policy: robustly proper on every finite state."""
+    cert = ctx.cert if ctx.cert is not None else robust_certificate(ctx.ssp, ctx.risk, bound=False)
+    return np.where(cert.policy >= 0, cert.policy, 0)
+
+
+def _start(ctx: _Ctx, policy0: np.ndarray | None, tol: float, max_iter: int):
+    """Evaluate the starting policy; the default one falls back to the robust attractor's
+    policy when its value is infinite. Returns (J, policy, inner, status, message)."""
+    pol = _default_policy0(ctx) if policy0 is None else policy0
+    J, inner, _, status, msg = _evaluate(ctx, pol, None, tol, max_iter)
+    if J is None and policy0 is None:
+        pol = _robust_policy0(ctx)
+        J, n2, _, status, msg = _evaluate(ctx, pol, None, tol, max_iter)
+        inner += n2
+    return J, pol, inner, status, msg
+
+
+def _pi_loop(ctx: _Ctx, policy: np.ndarray | None, tol: float, max_iter: int, eval_iter: int = 200):
+    """Policy iteration from ``policy`` (None: the default start). Returns (J, policy, n_iter,
+    residuals, status, message, inner)."""
+    J, policy, inner, status, msg = _start(ctx, policy, tol * 1e-2, eval_iter)
     policy = policy.copy()
-    J, inner, _, status, msg = _evaluate(ctx, policy, None, tol * 1e-2, eval_iter)
     if J is None:
-        return None, policy, 0, [], status, msg, 0
+        return None, policy, 0, [], status, msg, inner
     residuals = []
     unk = ctx.unknown
     for it in range(1, max_iter + 1):
@@ -520,26 +555,41 @@ def _pi_loop(ctx: _Ctx, policy: np.ndarray, tol: float, max_iter: int, eval_iter
     return J, policy, max_iter, residuals, "max_iter", msg, inner
 
 
+_NONMONOTONE_STEPS = 10
+
+
 def _newton_loop(ctx: _Ctx, J: np.ndarray, pol: np.ndarray, tol: float, max_iter: int, n_sweeps: int):
     """Safeguarded semismooth Newton from (J, pol). Returns (J, pol, n, residuals, status, msg, fallbacks)."""
     unk = ctx.unknown
     residuals: list[float] = []
     fallbacks = 0
+    linear = isinstance(ctx.risk, Expectation)
     TJ, pol = _bellman(ctx, J, current=pol)
     res = _rel_residual(J, TJ, unk)
+    best, budget = res, _NONMONOTONE_STEPS
     for it in range(1, max_iter + 1):
         residuals.append(res)
         if res <= tol:
             msg = f"converged in {it - 1} Newton step(s), {fallbacks} fallback(s)"
             return J, pol, it - 1, residuals, "optimal", msg, fallbacks
         _, q = _policy_values(ctx, J, pol, with_q=True)
-        Jn, _reason = _linear_solve(ctx, pol, q)
+        rtol = _forcing(res, tol)
+        Jn, _reason = _linear_solve(ctx, pol, q, x0=J, rtol=rtol)
         accepted = False
         if Jn is not None:
             TJn, pol_n = _bellman(ctx, Jn, current=pol)
             res_n = _rel_residual(Jn, TJn, unk)
-            if res_n < res:
+            # For a linear measure the step is a policy-iteration step: J decreases
+            # monotonically to J* even when the sup-norm residual does not.
+            pi_step = linear and bool(np.all(Jn <= J + 10 * rtol * max(1.0, float(np.abs(J).max()))))
+            # Non-monotone acceptance: the sup-norm residual is a poor merit function for
+            # semismooth Newton (one state's residual can rise while the rest converges),
+            # so a bounded number of steps may raise it, to at most 10x the best so far.
+            excursion = res_n >= res and budget > 0 and res_n < 10 * best
+            if res_n < res or pi_step or excursion:
+                budget -= bool(excursion and not pi_step)
                 J, TJ, pol, res, accepted = Jn, TJn, pol_n, res_n, True
+                best = min(best, res)
         if not accepted:
             fallbacks += 1
             for _ in range(n_sweeps):
@@ -561,6 +611,7 @@ def _finish(ctx: _Ctx, J, policy, n_iter, residuals, method, status, message, to
     Jf = np.asarray(J)[ctx.unknown] if J is not None else np.zeros(0)
     horizon = float(Jf.max() / pos.min()) if Jf.size and pos.size else 0.0
     info["worst_case_horizon"] = horizon
+    info["linear"] = ctx.lin.as_dict()
     if horizon > 1e8:
         message += (
             f"; the worst-case chain is nearly improper (about {horizon:.2g} expected steps), so the values "
@@ -591,12 +642,11 @@ def _finish(ctx: _Ctx, J, policy, n_iter, residuals, method, status, message, to
     return sol
 
 
-def _setup(ssp, risk, policy0, tol, max_iter, check_wellposed, on_failure) -> tuple[_Ctx, np.ndarray]:
-    """Validate the options, certify finiteness and pick the starting policy (PI and Newton)."""
+def _setup(ssp, risk, policy0, tol, max_iter, check_wellposed, on_failure, linear_solver):
+    """Validate the options and certify finiteness (PI and Newton). Returns (ctx, policy0 or None)."""
     _check_options(tol, max_iter)
-    ctx = _make_ctx(ssp, risk, check_wellposed=check_wellposed, on_failure=on_failure)
-    pol0 = _default_policy0(ctx, tol) if policy0 is None else ssp.check_policy(policy0)
-    return ctx, pol0
+    ctx = _make_ctx(ssp, risk, check_wellposed=check_wellposed, on_failure=on_failure, linear_solver=linear_solver)
+    return ctx, (None if policy0 is None else ssp.check_policy(policy0))
 
 
 def _check_options(tol: float, max_iter: int) -> None:
@@ -693,6 +743,7 @@ def evaluate_policy(
     J0=None,
     tol: float = 1e-12,
     max_iter: int = 200,
+    linear_solver: str = "auto",
     on_failure: OnFailure = "raise",
 ) -> Solution:
     """Exact evaluation of a stationary policy: the unique solution of :math:`J = \\mathfrak D_\\mu J` (Theorem 1(iii)).
@@ -712,6 +763,10 @@ def evaluate_policy(
     tol : float, optional
         Tolerance on the relative residual of :math:`\\mathfrak D_\\mu`.
     max_iter : int, optional
+    linear_solver : {"auto", "direct", "amg"}
+        Backend of the sparse linear solves (see :mod:`ssprisk.linalg`): a fresh sparse LU,
+        warm-started algebraic multigrid, or ``"auto"`` (LU below
+        :data:`ssprisk.linalg.AMG_MIN_UNKNOWNS` unknowns, AMG above).
     on_failure : {"raise", "return"}
         An infinite policy value raises :class:`~ssprisk.IllPosedError`, or returns
         ``J = inf`` with ``converged=False``.
@@ -720,7 +775,7 @@ def evaluate_policy(
     pol = ssp.check_policy(policy)
     if on_failure not in ("raise", "return"):
         raise ValueError(f"on_failure must be 'raise' or 'return', got {on_failure!r}")
-    ctx = _make_ctx(ssp, risk, check_wellposed=False, on_failure=on_failure)
+    ctx = _make_ctx(ssp, risk, check_wellposed=False, on_failure=on_failure, linear_solver=linear_solver)
     J0 = None if J0 is None else _check_J(ssp, J0, "J0", nonneg=True)
     J, n, res, status, msg = _evaluate(ctx, pol, J0, tol, max_iter)
     if status == "infinite":
@@ -750,6 +805,7 @@ def policy_iteration(
     tol: float = 1e-10,
     max_iter: int = 200,
     eval_max_iter: int = 200,
+    linear_solver: str = "auto",
     check_wellposed: bool = True,
     on_failure: OnFailure = "raise",
 ) -> Solution:
@@ -760,19 +816,24 @@ def policy_iteration(
     ssp : SSP
     risk : RiskMeasure
     policy0 : array_like of int, optional
-        A proper starting policy. Default: the risk-neutral optimal policy if it is
-        robustly proper for ``risk``, else the robust attractor's policy. (Starting from
-        :math:`J = 0` with CVaR ties gives singular systems.)
+        A proper starting policy. Default: the greedy policy of the deterministic
+        shortest-path distances (Dijkstra on the most likely moves), or, if its risk value
+        is infinite, the robust attractor's policy. (Starting from :math:`J = 0` with CVaR
+        ties gives singular systems.)
     tol : float, optional
         Tolerance on the relative Bellman residual.
     max_iter : int, optional
         Cap on the improvements.
     eval_max_iter : int, optional
         Cap on the Newton steps of each evaluation.
+    linear_solver : {"auto", "direct", "amg"}
+        Backend of the sparse linear solves (see :mod:`ssprisk.linalg`): a fresh sparse LU,
+        warm-started algebraic multigrid, or ``"auto"`` (LU below
+        :data:`ssprisk.linalg.AMG_MIN_UNKNOWNS` unknowns, AMG above).
     check_wellposed, on_failure
         As in :func:`value_iteration`.
     """
-    ctx, pol0 = _setup(ssp, risk, policy0, tol, max_iter, check_wellposed, on_failure)
+    ctx, pol0 = _setup(ssp, risk, policy0, tol, max_iter, check_wellposed, on_failure, linear_solver)
     J, pol, n, res, status, msg, inner = _pi_loop(ctx, pol0, tol, max_iter, eval_max_iter)
     if J is None:
         raise IllPosedError(f"policy iteration: the starting policy has an infinite value: {msg}")
@@ -795,6 +856,7 @@ def newton(
     tol: float = 1e-10,
     max_iter: int = 100,
     n_sweeps: int = 20,
+    linear_solver: str = "auto",
     check_wellposed: bool = True,
     on_failure: OnFailure = "raise",
 ) -> Solution:
@@ -802,17 +864,43 @@ def newton(
 
     At :math:`J_k`: the greedy policy :math:`\\mu_k` and its worst-case kernel :math:`Q_k`
     give the Newton step :math:`(I - Q_k) J_{k+1} = c_{\\mu_k}`. The step is accepted when the
-    kernel is transient and the residual decreases; otherwise ``n_sweeps`` value-iteration
-    sweeps are taken from :math:`J_k` and Newton is retried. It starts from the exact value of
+    kernel is transient and the residual decreases (up to 10 steps may raise it, to at most
+    10 times the best residual so far: a non-monotone safeguard, because the sup-norm
+    residual is a poor merit function for semismooth Newton); otherwise ``n_sweeps``
+    value-iteration sweeps are taken from :math:`J_k` and Newton is retried. For the
+    expectation the step is a policy-iteration step and is accepted whenever it lowers
+    :math:`J`. It starts from the exact value of
     ``policy0`` (default as in :func:`policy_iteration`).
+
+    The linear solves may be inexact (``linear_solver="amg"``): each is asked for a relative
+    residual of ``max(tol / 10, 1e-3 * r)`` at Bellman residual ``r`` (an inexact Newton
+    method); convergence is always judged on the true Bellman residual.
+
+    Parameters
+    ----------
+    ssp : SSP
+    risk : RiskMeasure
+    policy0 : array_like of int, optional
+        A proper starting policy (default as in :func:`policy_iteration`).
+    tol : float, optional
+        Tolerance on the relative Bellman residual.
+    max_iter : int, optional
+        Cap on the Newton steps.
+    n_sweeps : int, optional
+        Value-iteration sweeps taken after a rejected step.
+    linear_solver : {"auto", "direct", "amg"}
+        Backend of the sparse linear solves (see :mod:`ssprisk.linalg`).
+    check_wellposed, on_failure
+        As in :func:`value_iteration`.
 
     Returns
     -------
     Solution
         ``info["fallbacks"]`` counts the rejected steps.
     """
-    ctx, pol = _setup(ssp, risk, policy0, tol, max_iter, check_wellposed, on_failure)
-    J, _, _, status, msg = _evaluate(ctx, pol, None, tol * 1e-2, 200)
+    ctx, pol = _setup(ssp, risk, policy0, tol, max_iter, check_wellposed, on_failure, linear_solver)
+    # Newton only needs a proper starting point, not its exact value
+    J, pol, _, status, msg = _start(ctx, pol, max(tol, 1e-6), 200)
     if J is None:
         raise IllPosedError(f"newton: the starting policy has an infinite value: {msg}")
     J, pol, n, residuals, status, msg, fallbacks = _newton_loop(ctx, J, pol, tol, max_iter, n_sweeps)

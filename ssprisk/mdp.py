@@ -103,7 +103,7 @@ def _canonicalize(succ: np.ndarray, prob: np.ndarray, n_states: int) -> tuple[np
     return np.ascontiguousarray(succ, dtype=idx_dtype), np.ascontiguousarray(prob, dtype=np.float64)
 
 
-def restricted_system(succ: np.ndarray, weight: np.ndarray, unknown: np.ndarray) -> tuple[np.ndarray, sp.csc_array]:
+def restricted_system(succ: np.ndarray, weight: np.ndarray, unknown: np.ndarray) -> tuple[np.ndarray, sp.csr_array]:
     """The matrix :math:`I - W` on the ``unknown`` states, from padded successor lists.
 
     ``W[s, s']`` is the total ``weight`` that row ``s`` puts on successor ``s'``; successors
@@ -119,19 +119,26 @@ def restricted_system(succ: np.ndarray, weight: np.ndarray, unknown: np.ndarray)
     -------
     idx : ndarray of int, shape (n,)
         The unknown states, in order.
-    A : scipy.sparse.csc_array of shape (n, n)
+    A : scipy.sparse.csr_array of shape (n, n)
+        Built in one pass (each row is its diagonal plus its K successors, duplicates summed),
+        because on 10^6-state grids the generic COO route costs more than the solve's setup.
     """
     S, K = succ.shape
     idx = np.flatnonzero(unknown)
     n = idx.size
     pos = np.full(S, -1)
     pos[idx] = np.arange(n)
-    sc = succ[idx].ravel()
-    w = weight[idx].ravel()
-    r = np.repeat(np.arange(n), K)
-    inside = (pos[sc] >= 0) & (w != 0)
-    M = sp.csr_array((w[inside], (r[inside], pos[sc[inside]])), shape=(n, n))
-    return idx, (sp.eye_array(n, format="csr") - M).tocsc()
+    own = np.arange(n)[:, None]
+    col = pos[succ[idx]]
+    w = weight[idx]
+    inside = (col >= 0) & (w != 0)
+    # dropped successors become zeros added to the diagonal, so every row has K + 1 entries
+    indices = np.concatenate([own, np.where(inside, col, own)], axis=1)
+    data = np.concatenate([np.ones((n, 1)), np.where(inside, -w, 0.0)], axis=1)
+    indptr = np.arange(0, n * (K + 1) + 1, K + 1)
+    A = sp.csr_array((data.ravel(), indices.ravel(), indptr), shape=(n, n))
+    A.sum_duplicates()
+    return idx, A
 
 
 class SSP:

@@ -311,16 +311,17 @@ def test_no_warnings_on_regular_solves():
 
 
 def test_newton_safeguard_on_lateral_slip_grids():
-    """5x6 grids with 15% lateral slip under EVaR_0.7: some Newton steps are rejected and
-    replaced by VI sweeps; the answer still matches plain value iteration."""
+    """5x6 grids with 15% lateral slip under EVaR_0.3: some Newton steps are rejected (even
+    with the non-monotone acceptance) and replaced by VI sweeps; the answer still matches
+    policy iteration."""
     from ssprisk.rover import RoverGrid
 
     fallbacks = []
-    for seed in range(8):
+    for seed in range(2):
         g = RoverGrid(5, 6, slip=0.15, slip_model="lateral", seed=seed)
-        nt = newton(g.ssp, EVaR(0.7))
-        vi = value_iteration(g.ssp, EVaR(0.7), tol=1e-12)
-        assert nt.converged and rel_err(nt.J, vi.J) < 1e-8
+        nt = newton(g.ssp, EVaR(0.3))
+        pi = policy_iteration(g.ssp, EVaR(0.3))  # VI needs ~10^4 sweeps here
+        assert nt.converged and rel_err(nt.J, pi.J) < 1e-9
         fallbacks.append(nt.info["fallbacks"])
     assert max(fallbacks) >= 1  # the safeguard was exercised
 

@@ -1,0 +1,193 @@
+r"""Sparse linear solves for the absorbing-chain systems :math:`(I - W)\,x = b`.
+
+Every exact solver in :mod:`ssprisk.bellman` reduces to a sequence of systems
+
+.. math::
+    (I - W_{UU})\, x = b, \qquad W \ge 0,\ W\mathbf 1 \le \mathbf 1,
+
+on the unknown (non-goal, finite) states :math:`U`, where :math:`W` is a policy's worst-case
+kernel. When every state reaches the goal in the graph of :math:`W` (checked before the
+solve) :math:`I - W_{UU}` is a nonsingular M-matrix and :math:`x \ge 0` for :math:`b \ge 0`.
+
+Two backends:
+
+* ``"direct"``: a fresh sparse LU (SuperLU through :func:`scipy.sparse.linalg.spsolve`).
+  Exact to round-off, and the fastest choice up to a few times :math:`10^4` unknowns. On a
+  2-D grid its fill-in grows like :math:`n \log n` and its work like :math:`n^{3/2}`: about
+  0.5 s at :math:`9\cdot 10^4` unknowns, but 34 s and 3.8 GB at :math:`10^6`.
+* ``"amg"``: BiCGSTAB preconditioned by one V-cycle of algebraic multigrid with approximate
+  ideal restriction (AIR, Manteuffel et al., SIAM J. Sci. Comput. 2018/2019,
+  ``pyamg.air_solver``), warm-started from the current iterate. AIR is designed for
+  non-symmetric "upwind" M-matrices such as transport discretizations, and a
+  stochastic-shortest-path kernel is exactly that: most probability flows towards the goal.
+  The cost is linear in :math:`n` (about 0.15 s for :math:`10^{-12}` at :math:`9\cdot10^4`
+  unknowns). The hierarchy is rebuilt for every system: its setup is cheap (a fraction of
+  a solve), while a stale hierarchy preconditions the next Newton matrix poorly (the policy
+  changes move the "upwind" direction), measured at 4x slower. The solve stops at a requested *relative* residual,
+  which the Newton iterations tighten as they converge (an inexact Newton method), and the
+  true residual is checked afterwards: if AMG does not reach it, the system is solved again
+  with the direct backend, and the fallback is counted.
+
+``"auto"`` (the default everywhere) uses ``"direct"`` below :data:`AMG_MIN_UNKNOWNS` unknowns
+and ``"amg"`` from there on.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+__all__ = ["LINEAR_SOLVERS", "AMG_MIN_UNKNOWNS", "AbsorbingSolver", "SingularSystemError", "resolve_linear_solver"]
+
+#: The accepted values of the ``linear_solver`` option.
+LINEAR_SOLVERS = ("auto", "direct", "amg")
+
+#: ``"auto"`` switches from the direct solve to AMG at this many unknowns (measured crossover
+#: on rover grids, see benchmarks/RESULTS.md).
+AMG_MIN_UNKNOWNS = 40_000
+
+# AIR-preconditioned BiCGSTAB gains about two digits per iteration on rover grids, so the
+# cap only bites when the hierarchy does not fit the matrix (then the direct solve takes over).
+_MAXITER = 100
+
+
+class SingularSystemError(ArithmeticError):
+    """The absorbing-chain matrix is singular to working precision."""
+
+
+def resolve_linear_solver(linear_solver: str, n_unknowns: int) -> str:
+    """The backend ``"auto"`` stands for at this size, after validating the option."""
+    if linear_solver not in LINEAR_SOLVERS:
+        raise ValueError(f"linear_solver must be one of {LINEAR_SOLVERS}, got {linear_solver!r}")
+    if linear_solver == "auto":
+        return "amg" if n_unknowns >= AMG_MIN_UNKNOWNS else "direct"
+    return linear_solver
+
+
+def _direct(A, b: np.ndarray) -> np.ndarray:
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", spla.MatrixRankWarning)
+        try:
+            if A.shape[0] == 1:
+                return b / A.toarray()[0]
+            return np.atleast_1d(spla.spsolve(sp.csc_array(A), b))
+        except (spla.MatrixRankWarning, RuntimeError) as exc:
+            raise SingularSystemError(str(exc)) from exc
+
+
+@dataclass
+class AbsorbingSolver:
+    """Solves the sequence of absorbing-chain systems of one solver run, and counts the work.
+
+    Parameters
+    ----------
+    backend : {"direct", "amg"}
+        As resolved by :func:`resolve_linear_solver`.
+
+    Attributes
+    ----------
+    solves, amg_setups, krylov_iterations, fallbacks : int
+        Linear solves, AMG hierarchies built, BiCGSTAB iterations, and AMG solves that missed
+        their tolerance and were redone by the direct backend. ``as_dict()`` reports them in
+        ``Solution.info["linear"]``.
+
+    Examples
+    --------
+    >>> import numpy as np, scipy.sparse as sp
+    >>> A = sp.csc_array(np.array([[1.0, -0.5], [0.0, 1.0]]))
+    >>> AbsorbingSolver("direct").solve(A, np.array([1.0, 1.0])).tolist()
+    [1.5, 1.0]
+    """
+
+    backend: str = "direct"
+    solves: int = 0
+    amg_setups: int = 0
+    krylov_iterations: int = 0
+    fallbacks: int = 0
+    _ml: object = field(default=None, repr=False)
+
+    def as_dict(self) -> dict:
+        return {
+            "backend": self.backend,
+            "solves": self.solves,
+            "amg_setups": self.amg_setups,
+            "krylov_iterations": self.krylov_iterations,
+            "fallbacks": self.fallbacks,
+        }
+
+    def solve(self, A, b: np.ndarray, *, x0: np.ndarray | None = None, rtol: float = 1e-13) -> np.ndarray:
+        r"""Solve :math:`A x = b` for an absorbing-chain matrix :math:`A = I - W_{UU}`.
+
+        Parameters
+        ----------
+        A : scipy.sparse array of shape (n, n)
+            A nonsingular M-matrix (the caller checks that every unknown reaches the goal).
+        b : ndarray of shape (n,)
+        x0 : ndarray of shape (n,), optional
+            Warm start for AMG (ignored by the direct solve).
+        rtol : float, optional
+            AMG stops when :math:`\|b - A x\|_\infty \le \mathrm{rtol}\cdot\max(1,
+            \|x_0\|_\infty, \|b\|_\infty)` (the relative scale of the Bellman residual).
+            Ignored by the direct solve, which is exact to round-off.
+
+        Returns
+        -------
+        ndarray of shape (n,)
+
+        Raises
+        ------
+        SingularSystemError
+            If the direct solve finds the matrix singular.
+        """
+        self.solves += 1
+        n = A.shape[0]
+        if n == 0:
+            return np.zeros(0)
+        if self.backend == "direct" or n < 2:
+            return _direct(A, b)
+        Ar = sp.csr_matrix(A)  # pyamg wants the matrix (not array) interface
+        x = np.zeros(n) if x0 is None else np.array(x0, dtype=np.float64)
+        if self._converged(Ar, b, x, rtol):
+            return x
+        self._setup(Ar)
+        # The target is relative to max(1, |x|, |b|); x0 = None gives no scale, so a second
+        # pass continues from the first answer with the scale of the solution.
+        for _ in range(2):
+            target = rtol * max(1.0, float(np.abs(x).max()), float(np.abs(b).max()))
+            y = self._bicgstab(Ar, b, x, target)
+            if y is None:
+                break
+            if self._converged(Ar, b, y, rtol):
+                return y
+            x = y
+        self.fallbacks += 1
+        return _direct(A, b)
+
+    @staticmethod
+    def _converged(Ar, b, x, rtol) -> bool:
+        return bool(np.abs(b - Ar @ x).max() <= rtol * max(1.0, float(np.abs(x).max())))
+
+    def _setup(self, Ar) -> None:
+        import pyamg
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # pyamg's notes on coarse-grid conditioning
+            self._ml = pyamg.air_solver(Ar).aspreconditioner(cycle="V")
+        self.amg_setups += 1
+
+    def _bicgstab(self, Ar, b, x, target) -> np.ndarray | None:
+        count = [0]
+
+        def tick(_xk):
+            count[0] += 1
+
+        # ||r||_2 <= target implies the inf-norm criterion; the true residual is checked after
+        y, info = spla.bicgstab(Ar, b, x0=x, M=self._ml, rtol=0.0, atol=target, maxiter=_MAXITER, callback=tick)
+        self.krylov_iterations += count[0]
+        if info < 0 or not np.all(np.isfinite(y)):  # breakdown
+            return None
+        return y
