@@ -156,9 +156,61 @@ def _check_J(ssp: SSP, J, name: str = "J", *, nonneg: bool = False) -> np.ndarra
     return J
 
 
-def _q(ssp: SSP, risk: RiskMeasure, J: np.ndarray, allowed: np.ndarray | None = None) -> np.ndarray:
-    """Q(s, a) = c(s, a) + sigma(J, s, T(.|s,a)), shape (S, A); goal rows 0."""
-    Q = ssp.cost + risk._value(J[ssp.succ], ssp.prob)
+# Screening pays for its bounds only on large problems, where the exact values dominate.
+_SCREEN_MIN_PAIRS = 20_000
+
+
+def _q(
+    ssp: SSP,
+    risk: RiskMeasure,
+    J: np.ndarray,
+    allowed: np.ndarray | None = None,
+    *,
+    screen: bool = False,
+    current: np.ndarray | None = None,
+    hint: np.ndarray | None = None,
+) -> np.ndarray:
+    """Q(s, a) = c(s, a) + sigma(J, s, T(.|s,a)), shape (S, A); goal rows 0.
+
+    With ``screen=True`` only the row minima (and every entry within a relative 1e-11 of
+    them) are exact: an action whose cheap lower bound (the mean) exceeds an upper bound on
+    its row's minimum cannot be the minimizer, and gets its lower bound instead of its exact
+    value. The upper bound is the exact value of the ``current`` action (usually the
+    minimizer again) or the smallest cheap upper bound of the row. For the greedy step that
+    is the same answer at a fraction of the cost.
+
+    ``hint`` (shape (S, A)) holds the risk kernel's warm starts (see ``RiskMeasure._hinted``);
+    it is read and updated in place.
+    """
+
+    def value(sel):
+        h = None if hint is None else hint[sel]
+        val, _, h = risk._hinted(v[sel], ssp.prob[sel], h, want_q=False)
+        if h is not None and hint is not None:
+            hint[sel] = h
+        return val
+
+    v = J[ssp.succ]
+    bounds = risk._bounds(v, ssp.prob) if screen and ssp.cost.size >= _SCREEN_MIN_PAIRS else None
+    if bounds is None:
+        Q = ssp.cost + value(...)
+    else:
+        lo, hi = ssp.cost + bounds[0], ssp.cost + bounds[1]
+        if allowed is not None:
+            hi = np.where(allowed, hi, np.inf)
+        need = np.zeros(lo.shape, dtype=bool)
+        cut = hi.min(axis=1)
+        if current is not None:
+            rows = np.arange(lo.shape[0])
+            qcur = ssp.cost[rows, current] + value((rows, current))
+            cut = np.minimum(cut, qcur)
+            need[rows, current] = True  # computed already; excluded below
+        # the margin keeps _greedy's tie rule (relative 1e-12) exact on screened entries
+        todo = (lo <= (cut + 1e-11 * np.maximum(1.0, np.abs(cut)))[:, None]) & ~need
+        Q = lo
+        if current is not None:
+            Q[rows, current] = qcur
+        Q[todo] = ssp.cost[todo] + value(todo)
     if allowed is not None:
         Q = np.where(allowed, Q, np.inf)
     Q[ssp.is_goal] = 0.0
@@ -273,6 +325,11 @@ class _Ctx:
     cert: RobustCertificate | None
     t0: float
     lin: AbsorbingSolver = field(default_factory=AbsorbingSolver)
+    hint: np.ndarray | None = None  # (S, A) warm starts of the risk kernel
+
+    def __post_init__(self):
+        if self.hint is None:
+            self.hint = np.full((self.ssp.n_states, self.ssp.n_actions), np.nan)
 
     @property
     def unknown(self) -> np.ndarray:
@@ -419,10 +476,9 @@ def _policy_values(ctx: _Ctx, J: np.ndarray, policy: np.ndarray, *, with_q: bool
     rows = np.arange(ssp.n_states)
     succ, prob = ssp.succ[rows, policy], ssp.prob[rows, policy]
     Jw = np.where(ctx.finite, J, 0.0)
-    if with_q:
-        val, q = ctx.risk._value_and_worst_case(Jw[succ], prob)
-    else:
-        val, q = ctx.risk._value(Jw[succ], prob), None
+    val, q, h = ctx.risk._hinted(Jw[succ], prob, ctx.hint[rows, policy], want_q=with_q)
+    if h is not None:
+        ctx.hint[rows, policy] = h
     TJ = ssp.cost[rows, policy] + val
     TJ[ssp.is_goal] = 0.0
     TJ[~ctx.finite] = 0.0
@@ -431,7 +487,7 @@ def _policy_values(ctx: _Ctx, J: np.ndarray, policy: np.ndarray, *, with_q: bool
 
 def _bellman(ctx: _Ctx, J: np.ndarray, current: np.ndarray | None = None):
     Jw = np.where(ctx.finite, J, 0.0)
-    Q = _q(ctx.ssp, ctx.risk, Jw, ctx.allowed)
+    Q = _q(ctx.ssp, ctx.risk, Jw, ctx.allowed, screen=True, current=current, hint=ctx.hint)
     Q[~ctx.finite] = 0.0
     pol = _greedy(Q, current)
     return Q[np.arange(Q.shape[0]), pol], pol

@@ -55,6 +55,16 @@ AMG_MIN_UNKNOWNS = 40_000
 _MAXITER = 100
 
 
+# AIR with degree-1 restriction and a stronger strength threshold: at 10^6 unknowns on the
+# worst-case EVaR_0.7 kernel its setup takes 1.3 s against 5.2 s for pyamg's defaults
+# (degree 2, operator complexity 2.5 against 4.5), for 10 BiCGSTAB iterations to 1e-10
+# instead of 5. Newton's inexact solves need one or two iterations, so setup dominates.
+_AIR_OPTIONS = {
+    "strength": ("classical", {"theta": 0.5, "norm": "min"}),
+    "restrict": ("air", {"theta": 0.1, "degree": 1}),
+}
+
+
 class SingularSystemError(ArithmeticError):
     """The absorbing-chain matrix is singular to working precision."""
 
@@ -176,7 +186,7 @@ class AbsorbingSolver:
 
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # pyamg's notes on coarse-grid conditioning
-            self._ml = pyamg.air_solver(Ar).aspreconditioner(cycle="V")
+            self._ml = pyamg.air_solver(Ar, **_AIR_OPTIONS).aspreconditioner(cycle="V")
         self.amg_setups += 1
 
     def _bicgstab(self, Ar, b, x, target) -> np.ndarray | None:

@@ -82,6 +82,23 @@ def _check_level(eps, name: str) -> float:
     return e
 
 
+def _hoeffding_bounds(v: np.ndarray, p: np.ndarray, eps: float) -> tuple[np.ndarray, np.ndarray]:
+    r"""Bounds :math:`\mathbb E X \le \mathrm{EVaR}_\varepsilon(X) \le \min(\max X, \mathbb E X
+    + (\max X - \min X) \sqrt{\ln(1/\varepsilon)/2})`.
+
+    The upper bound is Hoeffding's lemma, :math:`\log \mathbb E e^{t(X - \mathbb E X)} \le
+    t^2 (\max X - \min X)^2 / 8`, inserted in the EVaR infimum; every coherent measure lies
+    between the mean and the maximum. (CVaR does not use them: sorting four atoms is cheaper
+    than the gathers that screening needs.)
+    """
+    mean = np.einsum("...k,...k->...", v, p)
+    pos = p > 0
+    vmax = np.where(pos, v, -np.inf).max(axis=-1)
+    vmin = np.where(pos, v, np.inf).min(axis=-1)
+    hi = np.minimum(vmax, mean + (vmax - vmin) * math.sqrt(0.5 * math.log(1.0 / eps)))
+    return mean, np.maximum(hi, mean)
+
+
 def _support_max(v: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Max of v over the atoms with positive probability."""
     return np.where(p > 0, v, -np.inf).max(axis=-1)
@@ -146,6 +163,26 @@ class RiskMeasure(ABC):
 
     def _worst_case(self, v: np.ndarray, p: np.ndarray) -> np.ndarray:
         return self._value_and_worst_case(v, p)[1]
+
+    def _hinted(self, v: np.ndarray, p: np.ndarray, hint: np.ndarray | None, *, want_q: bool):
+        """(value, worst case or None, new hint) with a warm start from an earlier call.
+
+        ``hint`` has shape (...) (NaN: none) and holds whatever the measure's iterative
+        kernel can start from (EVaR: its root z*). Solvers keep it between iterations, when
+        the values move little. Measures with closed forms ignore it and return None.
+        """
+        if want_q:
+            val, q = self._value_and_worst_case(v, p)
+            return val, q, None
+        return self._value(v, p), None, None
+
+    def _bounds(self, v: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """Cheap lower and upper bounds on the value, shape (...), or None if the value is cheap.
+
+        The Bellman operator uses them to skip the exact value of actions that cannot be
+        the minimizer (see ``ssprisk.bellman``).
+        """
+        return None
 
     def in_envelope(self, q, p, *, atol: float = 1e-9) -> np.ndarray:
         """Whether each ``q`` is a probability vector in the risk envelope of ``p``.
@@ -217,6 +254,16 @@ class CVaR(RiskMeasure):
     def __repr__(self):
         return f"CVaR(eps={self.eps:g})"
 
+    def _value(self, v, p):
+        if self.eps == 1.0:
+            return np.einsum("...k,...k->...", v, p)
+        # as below, without scattering q back to the original atom order
+        order = np.argsort(-v, axis=-1, kind="stable")
+        ps = np.take_along_axis(p, order, axis=-1)
+        before = np.cumsum(ps, axis=-1) - ps
+        qs = np.clip(np.minimum(ps, self.eps - before), 0.0, None)
+        return np.einsum("...k,...k->...", qs, np.take_along_axis(v, order, axis=-1)) / self.eps
+
     def _value_and_worst_case(self, v, p):
         if self.eps == 1.0:
             return np.einsum("...k,...k->...", v, p), np.array(p, copy=True)
@@ -277,49 +324,74 @@ class EVaR(RiskMeasure):
     def __repr__(self):
         return f"EVaR(eps={self.eps:g})"
 
+    def _bounds(self, v, p):
+        return None if self.eps == 1.0 else _hoeffding_bounds(v, p, self.eps)
+
+    def _value(self, v, p):
+        return self._evar(v, p, want_q=False)[0]
+
     def _value_and_worst_case(self, v, p):
+        return self._evar(v, p, want_q=True)[:2]
+
+    def _hinted(self, v, p, hint, *, want_q):
+        return self._evar(v, p, want_q=want_q, hint=hint)
+
+    def _evar(self, v, p, *, want_q: bool, hint: np.ndarray | None = None):
+        # Work in an atoms-first (K, n) layout: with K ~ 4 atoms, reductions over the atoms
+        # are then K - 1 contiguous vector additions instead of short strided sums.
         shape = v.shape
         K = shape[-1]
-        v2 = v.reshape(-1, K)
-        p2 = p.reshape(-1, K)
         if self.eps == 1.0:
-            val = np.einsum("nk,nk->n", v2, p2)
-            return val.reshape(shape[:-1]), np.array(p, copy=True)
-        pos = p2 > 0
-        vmax = np.where(pos, v2, -np.inf).max(axis=1)
-        vmin = np.where(pos, v2, np.inf).min(axis=1)
-        at_max = pos & (v2 == vmax[:, None])
-        p_at_max = np.where(at_max, p2, 0.0).sum(axis=1)
+            return np.einsum("...k,...k->...", v, p), (np.array(p, copy=True) if want_q else None), None
+        vT = np.ascontiguousarray(v.reshape(-1, K).T)
+        pT = np.ascontiguousarray(p.reshape(-1, K).T)
+        pos = pT > 0
+        vmax = np.where(pos, vT, -np.inf).max(axis=0)
+        vmin = np.where(pos, vT, np.inf).min(axis=0)
+        at_max = pos & (vT == vmax)
+        p_at_max = np.where(at_max, pT, 0.0).sum(axis=0)
         # Infimum not attained (or a constant): value = max, q = p on the maximal atoms.
         degenerate = (self.eps <= p_at_max) | (vmax == vmin)
         val = vmax.copy()
-        q = np.where(at_max, p2, 0.0) / np.maximum(p_at_max, 1e-300)[:, None]
         idx = np.flatnonzero(~degenerate)
+        qi = None
+        t_all = np.full(val.shape, np.nan)
         if idx.size:
-            vi, pi = v2[idx], p2[idx]
-            r = (vmax[idx] - vmin[idx])[:, None]
+            vi, pi = vT[:, idx], pT[:, idx]
+            r = vmax[idx] - vmin[idx]
             # scaled values in [-1, 0]; zero-probability atoms (which may lie far outside the
             # support's range) are set to -1 without being divided
-            y = np.divide(vi - vmax[idx][:, None], r, out=np.full_like(vi, -1.0), where=pi > 0)
+            y = np.divide(vi - vmax[idx], r, out=np.full_like(vi, -1.0), where=pi > 0)
             with np.errstate(divide="ignore"):
                 logp = np.where(pi > 0, np.log(pi), -np.inf)
-            t, qi = self._root(y, pi, logp)
-            f = self._objective(t, y, pi, logp)
-            val[idx] = vmax[idx] + r[:, 0] * f
-            q[idx] = qi
-        return val.reshape(shape[:-1]), q.reshape(shape)
+            # the root is in units of the scaled values y: z* = t / range
+            t0 = None if hint is None else hint.reshape(-1)[idx] * r
+            t = self._root(y, pi, t0)
+            t_all[idx] = t / r
+            val[idx] = vmax[idx] + r * self._objective(t, y, pi, logp)
+            if want_q:
+                qi = pi * np.exp(t * y)
+                qi /= qi.sum(axis=0)
+        t_all = t_all.reshape(shape[:-1])
+        if not want_q:
+            return val.reshape(shape[:-1]), None, t_all
+        q = np.where(at_max, pT, 0.0) / np.maximum(p_at_max, 1e-300)
+        if qi is not None:
+            q[:, idx] = qi
+        return val.reshape(shape[:-1]), np.ascontiguousarray(q.T).reshape(shape), t_all
 
     @staticmethod
     def _log_tilt(t: np.ndarray, y: np.ndarray, logp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """log E_p exp(t y) and the normalized tilted weights, in the log domain (no underflow).
 
-        ``logp`` is log p with -inf on the zero-probability atoms.
+        Atoms-first layout: ``y`` and ``logp`` have shape (K, n), ``t`` shape (n,); ``logp``
+        is log p with -inf on the zero-probability atoms.
         """
-        logw = logp + t[:, None] * y
-        lmax = logw.max(axis=1)
-        w = np.exp(logw - lmax[:, None])
-        Z = w.sum(axis=1)
-        return lmax + np.log(Z), w / Z[:, None]
+        logw = logp + t * y
+        lmax = logw.max(axis=0)
+        w = np.exp(logw - lmax)
+        Z = w.sum(axis=0)
+        return lmax + np.log(Z), w / Z
 
     def _log_mgf(self, t: np.ndarray, y: np.ndarray, p: np.ndarray, logp: np.ndarray) -> np.ndarray:
         # For small t, log1p(E_p expm1(t y)) keeps full relative accuracy; for large t the
@@ -328,37 +400,44 @@ class EVaR(RiskMeasure):
         out = self._log_tilt(t, y, logp)[0]
         if small.any():
             ts = t[small]
-            out[small] = np.log1p(np.einsum("nk,nk->n", p[small], np.expm1(ts[:, None] * y[small])))
+            out[small] = np.log1p((p[:, small] * np.expm1(ts * y[:, small])).sum(axis=0))
         return out
 
     def _objective(self, t, y, p, logp):
         return (self._log_mgf(t, y, p, logp) - math.log(self.eps)) / t
 
-    def _root(self, y, p, logp):
+    def _root(self, y, p, t0=None):
         """Solve KL(q_t || p) = ln(1/eps) for t > 0, batched, by safeguarded Newton on log t.
 
-        KL is increasing in t, so each iterate also tightens a bisection bracket; a Newton
-        step that leaves the bracket is replaced by bisection. Converged rows are dropped
-        from the working arrays, so the cost is dominated by the first few full iterations.
+        ``y`` and ``p`` have the atoms-first shape (K, n); returns t of shape (n,). ``t0``
+        (shape (n,), NaN: none) is a warm start from an earlier, nearby problem. KL is
+        increasing in t, so each iterate also tightens a bisection bracket; a Newton step
+        that leaves the bracket is replaced by a step halfway to the bracket's end.
+        Converged columns are dropped from the working arrays, so the cost is dominated by
+        the first few full iterations.
         """
         target = self._log_inv_eps
-        n = y.shape[0]
-        mean = np.einsum("nk,nk->n", p, y)
-        var_p = np.maximum(np.einsum("nk,nk->n", p, y * y) - mean**2, 1e-300)
+        n = y.shape[1]
+        mean = (p * y).sum(axis=0)
+        var_p = np.maximum((p * y * y).sum(axis=0) - mean**2, 1e-300)
         # KL ~ t^2 var/2 for small t: the first guess.
-        logt_all = np.clip(np.log(np.sqrt(2.0 * target / var_p)), -59.0, 79.0)
-        rows = np.arange(n)
+        guess = np.log(np.sqrt(2.0 * target / var_p))
+        if t0 is not None:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                guess = np.where(np.isfinite(t0) & (t0 > 0), np.log(t0), guess)
+        logt_all = np.clip(guess, -59.0, 79.0)
+        cols = np.arange(n)
         ya, pa, logt = y, p, logt_all.copy()
         lo = np.full(n, -60.0)
         hi = np.full(n, 80.0)
         for _ in range(self.max_iter):
             t = np.exp(logt)
             # y <= 0 and t > 0, so p e^{t y} <= p: no overflow.
-            w = pa * np.exp(t[:, None] * ya)
-            Z = w.sum(axis=1)
+            w = pa * np.exp(t * ya)
+            Z = w.sum(axis=0)
             wy = w * ya
-            m = wy.sum(axis=1) / Z
-            var = np.maximum(np.einsum("nk,nk->n", wy, ya) / Z - m * m, 0.0)
+            m = wy.sum(axis=0) / Z
+            var = np.maximum((wy * ya).sum(axis=0) / Z - m * m, 0.0)
             g = t * m - np.log(Z) - target  # KL(q_t || p) - ln(1/eps)
             lo = np.where(g < 0, logt, lo)
             hi = np.where(g > 0, logt, hi)
@@ -371,18 +450,15 @@ class EVaR(RiskMeasure):
             new = np.where(new >= hi, 0.5 * (logt + hi), np.where(new <= lo, 0.5 * (logt + lo), new))
             # |g| tiny: the value (stationary in t) is already exact to round-off
             done = (np.abs(new - logt) <= self.rtol) | (np.abs(g) <= 1e-15 * target) | (hi - lo <= self.rtol)
-            logt_all[rows] = new
+            logt_all[cols] = new
             if done.all():
                 break
             if done.any():
                 keep = ~done
-                rows, ya, pa, logt, lo, hi = rows[keep], ya[keep], pa[keep], new[keep], lo[keep], hi[keep]
+                cols, ya, pa, logt, lo, hi = cols[keep], ya[:, keep], pa[:, keep], new[keep], lo[keep], hi[keep]
             else:
                 logt = new
-        t_out = np.exp(logt_all)
-        q = p * np.exp(t_out[:, None] * y)
-        q /= q.sum(axis=1, keepdims=True)
-        return t_out, q
+        return np.exp(logt_all)
 
     def _in_envelope(self, q, p, atol):
         with np.errstate(divide="ignore", invalid="ignore"):
