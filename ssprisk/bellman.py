@@ -925,8 +925,9 @@ def newton(
     residual is a poor merit function for semismooth Newton); otherwise ``n_sweeps``
     value-iteration sweeps are taken from :math:`J_k` and Newton is retried. For the
     expectation the step is a policy-iteration step and is accepted whenever it lowers
-    :math:`J`. It starts from the exact value of
-    ``policy0`` (default as in :func:`policy_iteration`).
+    :math:`J`. It starts from the value of ``policy0`` or, by default, from :math:`J = 0`
+    (below :math:`J^*`), where every action ties and the shortest-path policy of
+    :func:`policy_iteration` breaks the ties.
 
     The linear solves may be inexact (``linear_solver="amg"``): each is asked for a relative
     residual of ``max(tol / 10, 1e-3 * r)`` at Bellman residual ``r`` (an inexact Newton
@@ -937,7 +938,7 @@ def newton(
     ssp : SSP
     risk : RiskMeasure
     policy0 : array_like of int, optional
-        A proper starting policy (default as in :func:`policy_iteration`).
+        A proper starting policy, evaluated first (default: start from :math:`J = 0`).
     tol : float, optional
         Tolerance on the relative Bellman residual.
     max_iter : int, optional
@@ -955,10 +956,14 @@ def newton(
         ``info["fallbacks"]`` counts the rejected steps.
     """
     ctx, pol = _setup(ssp, risk, policy0, tol, max_iter, check_wellposed, on_failure, linear_solver)
-    # Newton only needs a proper starting point, not its exact value
-    J, pol, _, status, msg = _start(ctx, pol, max(tol, 1e-6), 200)
-    if J is None:
-        raise IllPosedError(f"newton: the starting policy has an infinite value: {msg}")
+    if pol is None:
+        # J = 0 is below J*, and at J = 0 every action ties, so the shortest-path policy
+        # (kept on ties) picks the first Newton step: no evaluation of a starting policy.
+        J, pol = np.zeros(ssp.n_states), _default_policy0(ctx)
+    else:
+        J, _, _, status, msg = _evaluate(ctx, pol, None, max(tol, 1e-6), 200)
+        if J is None:
+            raise IllPosedError(f"newton: the starting policy has an infinite value: {msg}")
     J, pol, n, residuals, status, msg, fallbacks = _newton_loop(ctx, J, pol, tol, max_iter, n_sweeps)
     return _finish(ctx, J, pol, n, residuals, "newton", status, msg, tol, on_failure, fallbacks=fallbacks)
 
@@ -966,7 +971,7 @@ def newton(
 METHODS = {"pi": policy_iteration, "vi": value_iteration, "newton": newton}
 
 
-def solve(ssp: SSP, risk: RiskMeasure, method: str = "pi", **options) -> Solution:
+def solve(ssp: SSP, risk: RiskMeasure, method: str = "newton", **options) -> Solution:
     """Solve the risk-averse SSP :math:`J^* = \\mathfrak D J^*` with the chosen method.
 
     Parameters
@@ -974,9 +979,10 @@ def solve(ssp: SSP, risk: RiskMeasure, method: str = "pi", **options) -> Solutio
     ssp : SSP
     risk : RiskMeasure or str
         A measure, or a spec such as ``"cvar:0.3"`` (see :func:`ssprisk.parse_risk`).
-    method : {"pi", "newton", "vi", "dcp"}
-        Policy iteration (default; exact and robust), semismooth Newton, value iteration, or
-        the difference-convex program of the paper's Proposition 3.
+    method : {"newton", "pi", "vi", "dcp"}
+        Safeguarded semismooth Newton (default: exact, and the fastest; see
+        benchmarks/RESULTS.md), policy iteration (exact, monotone), value iteration, or the
+        difference-convex program of the paper's Proposition 3.
     **options
         Keyword options of the chosen solver.
 

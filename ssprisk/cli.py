@@ -191,7 +191,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--slip", type=_slip_arg, default=0.1, help="slip probability (default 0.1)")
     s.add_argument("--slip-model", choices=("uniform", "lateral"), default="uniform")
     s.add_argument("--seed", type=int, default=None, help="obstacle layout seed (default: the paper grid's)")
-    s.add_argument("--method", choices=("pi", "newton", "vi", "dcp"), default="pi")
+    s.add_argument("--method", choices=("newton", "pi", "vi", "dcp"), default="newton")
     s.add_argument("--plot", default=None, help="write the map and policy to this PNG (and PDF)")
     s.set_defaults(func=_solve)
 

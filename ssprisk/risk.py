@@ -367,7 +367,8 @@ class EVaR(RiskMeasure):
             # the root is in units of the scaled values y: z* = t / range
             t0 = None if hint is None else hint.reshape(-1)[idx] * r
             t = self._root(y, pi, t0)
-            t_all[idx] = t / r
+            with np.errstate(over="ignore"):  # subnormal ranges: an infinite hint is ignored
+                t_all[idx] = t / r
             val[idx] = vmax[idx] + r * self._objective(t, y, pi, logp)
             if want_q:
                 qi = pi * np.exp(t * y)

@@ -260,7 +260,7 @@ def test_solution_fields():
     ssp = random_ssp(10, 2, 3, seed=0)
     sol = solve(ssp, CVaR(0.3))
     assert sol.J.shape == (10,) and sol.policy.shape == (10,)
-    assert sol.method == "pi" and sol.risk == CVaR(0.3) and sol.converged
+    assert sol.method == "newton" and sol.risk == CVaR(0.3) and sol.converged
     assert sol.value_at() == sol.J[ssp.start] and sol.value_at(3) == sol.J[3]
     assert sol.wall_time > 0 and "CVaR" in repr(sol)
     with pytest.raises(AttributeError):

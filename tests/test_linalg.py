@@ -1,0 +1,119 @@
+"""The sparse linear solves (ssprisk.linalg) and the fast path of the solvers against plain VI."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+import ssprisk
+from ssprisk import bellman, linalg
+from ssprisk.linalg import AMG_MIN_UNKNOWNS, AbsorbingSolver, SingularSystemError, resolve_linear_solver
+from ssprisk.mdp import restricted_system
+from ssprisk.rover import RoverGrid
+
+
+def rel_err(a, b):
+    return float(np.max(np.abs(a - b)) / max(1.0, np.max(np.abs(b))))
+
+
+def grid_system(n=40, seed=0, risk=None):
+    """(I - Q) x = c for the shortest-path policy of a rover grid, Q its worst case at J = E-value."""
+    g = RoverGrid(n, n, seed=seed)
+    ssp = g.ssp
+    rows = np.arange(ssp.n_states)
+    pol = np.maximum(bellman._shortest_path_policy(ssp, None), 0)  # -1 on the goal
+    succ, prob = ssp.succ[rows, pol], ssp.prob[rows, pol]
+    if risk is None:
+        q = prob
+    else:
+        J = ssprisk.evaluate_policy(ssp, ssprisk.Expectation(), pol).J
+        q = risk.worst_case(J[succ], prob)
+    idx, A = restricted_system(succ, q, ~ssp.is_goal)
+    return A, ssp.cost[idx, pol[idx]]
+
+
+@pytest.mark.parametrize("risk", [None, ssprisk.CVaR(0.3), ssprisk.EVaR(0.7)], ids=["E", "CVaR", "EVaR"])
+def test_amg_matches_direct_to_the_requested_residual(risk):
+    A, b = grid_system(risk=risk)
+    exact = AbsorbingSolver("direct").solve(A, b)
+    for rtol in (1e-4, 1e-12):
+        solver = AbsorbingSolver("amg")
+        x = solver.solve(A, b, rtol=rtol)
+        assert np.abs(b - A @ x).max() <= rtol * max(1.0, np.abs(x).max())
+        assert solver.fallbacks == 0 and solver.amg_setups == 1 and solver.krylov_iterations >= 1
+        # the error of an M-matrix solve is at most horizon x residual; here far below rtol * 1e3
+        assert rel_err(x, exact) <= 1e3 * rtol
+
+
+def test_amg_warm_start_at_the_solution_costs_nothing():
+    A, b = grid_system(n=20)
+    exact = AbsorbingSolver("direct").solve(A, b)
+    solver = AbsorbingSolver("amg")
+    x = solver.solve(A, b, x0=exact, rtol=1e-10)
+    assert np.array_equal(x, exact) and solver.amg_setups == 0 and solver.krylov_iterations == 0
+
+
+def test_amg_falls_back_to_the_direct_solve(monkeypatch):
+    A, b = grid_system(n=20)
+    monkeypatch.setattr(linalg, "_MAXITER", 1)  # one BiCGSTAB iteration cannot reach 1e-14
+    solver = AbsorbingSolver("amg")
+    x = solver.solve(A, b, rtol=1e-14)
+    assert solver.fallbacks == 1
+    assert rel_err(x, AbsorbingSolver("direct").solve(A, b)) < 1e-13
+
+
+def test_singular_and_trivial_systems():
+    # a closed class {0, 1}: I - W is singular
+    A = sp.csr_array(np.array([[1.0, -1.0], [-1.0, 1.0]]))
+    with pytest.raises(SingularSystemError):
+        AbsorbingSolver("direct").solve(A, np.ones(2))
+    assert AbsorbingSolver("amg").solve(sp.csr_array((0, 0)), np.zeros(0)).shape == (0,)
+    assert AbsorbingSolver("amg").solve(sp.csr_array(np.array([[0.5]])), np.array([1.0])).tolist() == [2.0]
+
+
+def test_linear_solver_option_is_validated():
+    assert resolve_linear_solver("auto", AMG_MIN_UNKNOWNS - 1) == "direct"
+    assert resolve_linear_solver("auto", AMG_MIN_UNKNOWNS) == "amg"
+    assert resolve_linear_solver("direct", 10**7) == "direct"
+    with pytest.raises(ValueError, match="linear_solver must be one of"):
+        resolve_linear_solver("lu", 10)
+    g = RoverGrid(4, 5, seed=1)
+    with pytest.raises(ValueError, match="linear_solver"):
+        ssprisk.solve(g.ssp, "e", linear_solver="cholesky")
+
+
+# --------------------------------------------------------------------------- fast path vs plain VI
+@pytest.mark.parametrize(("n", "spec"), [(60, "e"), (60, "cvar:0.3"), (20, "evar:0.7")])
+@pytest.mark.parametrize("method", ["newton", "pi"])
+def test_fast_path_matches_plain_value_iteration(monkeypatch, n, spec, method):
+    """AMG solves, inexact Newton, shortest-path start, screening and warm-started EVaR roots
+    (all forced on, whatever the size) give the values of plain value iteration."""
+    monkeypatch.setattr(bellman, "_SCREEN_MIN_PAIRS", 0)
+    g = RoverGrid(n, n, seed=3)
+    risk = ssprisk.parse_risk(spec)
+    fast = ssprisk.solve(g.ssp, risk, method=method, linear_solver="amg")
+    assert fast.converged and fast.residual <= 1e-10
+    assert fast.info["linear"]["backend"] == "amg" and fast.info["linear"]["amg_setups"] >= 1
+    vi = ssprisk.value_iteration(g.ssp, risk, tol=1e-12, gauss_seidel=n > 20)
+    assert vi.converged
+    assert rel_err(fast.J, vi.J) < 1e-8
+    # and the optimal policies agree wherever the actions are not tied
+    Q = ssprisk.q_values(g.ssp, risk, fast.J)
+    Qs = np.sort(Q, axis=1)
+    clear = (Qs[:, 1] - Qs[:, 0]) > 1e-6 * np.maximum(1.0, Qs[:, 0])
+    assert np.array_equal(fast.policy[clear], vi.policy[clear])
+
+
+def test_screened_bellman_step_is_exact_where_it_matters():
+    """The screened Q has the exact row minima and the exact argmin of the full Q."""
+    g = RoverGrid(50, 50, seed=2)
+    risk = ssprisk.EVaR(0.5)
+    J = ssprisk.solve(g.ssp, "e").J * 1.1
+    full = bellman._q(g.ssp, risk, J)
+    cur = np.random.default_rng(0).integers(0, 4, g.ssp.n_states)
+    hint = np.full(full.shape, np.nan)
+    for _ in range(2):  # second pass: warm-started roots
+        scr = bellman._q(g.ssp, risk, J, screen=True, current=cur, hint=hint)
+        assert np.allclose(scr.min(axis=1), full.min(axis=1), rtol=1e-13, atol=0)
+        assert np.array_equal(bellman._greedy(scr, cur), bellman._greedy(full, cur))
+        assert np.all(scr <= full * (1 + 1e-13) + 1e-13)  # screened entries are lower bounds
+    assert np.isfinite(hint).mean() > 0.3
