@@ -156,6 +156,15 @@ def _check_J(ssp: SSP, J, name: str = "J", *, nonneg: bool = False) -> np.ndarra
     return J
 
 
+def _atoms_first_model(ssp: SSP) -> tuple[np.ndarray, np.ndarray]:
+    """(succ, prob) as contiguous (K, S, A) arrays, cached on the (immutable) SSP."""
+    cache = getattr(ssp, "_atoms_first_cache", None)
+    if cache is None:
+        cache = (np.ascontiguousarray(np.moveaxis(ssp.succ, -1, 0)), np.ascontiguousarray(np.moveaxis(ssp.prob, -1, 0)))
+        ssp._atoms_first_cache = cache
+    return cache
+
+
 # Screening pays for its bounds only on large problems, where the exact values dominate.
 _SCREEN_MIN_PAIRS = 20_000
 
@@ -183,17 +192,19 @@ def _q(
     it is read and updated in place.
     """
 
+    succT, probT = _atoms_first_model(ssp)
+    vT = J[succT]  # (K, S, A): gathered once, contiguous for the batched kernels
+
     def value(sel):
-        h = None if hint is None else hint[sel]
-        val, _, h = risk._hinted(v[sel], ssp.prob[sel], h, want_q=False)
+        at = (slice(None), *sel) if isinstance(sel, tuple) else (slice(None), sel)
+        val, h = risk._hinted_T(vT[at], probT[at], None if hint is None else hint[sel])
         if h is not None and hint is not None:
             hint[sel] = h
         return val
 
-    v = J[ssp.succ]
-    bounds = risk._bounds(v, ssp.prob) if screen and ssp.cost.size >= _SCREEN_MIN_PAIRS else None
+    bounds = risk._bounds_T(vT, probT) if screen and ssp.cost.size >= _SCREEN_MIN_PAIRS else None
     if bounds is None:
-        Q = ssp.cost + value(...)
+        Q = ssp.cost + value(Ellipsis)
     else:
         lo, hi = ssp.cost + bounds[0], ssp.cost + bounds[1]
         if allowed is not None:

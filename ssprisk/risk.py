@@ -82,19 +82,28 @@ def _check_level(eps, name: str) -> float:
     return e
 
 
-def _hoeffding_bounds(v: np.ndarray, p: np.ndarray, eps: float) -> tuple[np.ndarray, np.ndarray]:
+# CVaR values use a sorting network up to this many atoms, argsort beyond.
+_NETWORK_MAX_ATOMS = 8
+
+
+def _atoms_first(x: np.ndarray) -> np.ndarray:
+    """A contiguous (K, n) copy of an (..., K) array: the layout of the batched kernels."""
+    return np.ascontiguousarray(x.reshape(-1, x.shape[-1]).T)
+
+
+def _hoeffding_bounds_T(vT: np.ndarray, pT: np.ndarray, eps: float) -> tuple[np.ndarray, np.ndarray]:
     r"""Bounds :math:`\mathbb E X \le \mathrm{EVaR}_\varepsilon(X) \le \min(\max X, \mathbb E X
-    + (\max X - \min X) \sqrt{\ln(1/\varepsilon)/2})`.
+    + (\max X - \min X) \sqrt{\ln(1/\varepsilon)/2})`, atoms first (shapes (K, ...) -> (...)).
 
     The upper bound is Hoeffding's lemma, :math:`\log \mathbb E e^{t(X - \mathbb E X)} \le
     t^2 (\max X - \min X)^2 / 8`, inserted in the EVaR infimum; every coherent measure lies
-    between the mean and the maximum. (CVaR does not use them: sorting four atoms is cheaper
-    than the gathers that screening needs.)
+    between the mean and the maximum. (CVaR does not use them: its exact value is about as
+    cheap as the bounds.)
     """
-    mean = np.einsum("...k,...k->...", v, p)
-    pos = p > 0
-    vmax = np.where(pos, v, -np.inf).max(axis=-1)
-    vmin = np.where(pos, v, np.inf).min(axis=-1)
+    pos = pT > 0
+    mean = (vT * pT).sum(axis=0)
+    vmax = np.where(pos, vT, -np.inf).max(axis=0)
+    vmin = np.where(pos, vT, np.inf).min(axis=0)
     hi = np.minimum(vmax, mean + (vmax - vmin) * math.sqrt(0.5 * math.log(1.0 / eps)))
     return mean, np.maximum(hi, mean)
 
@@ -176,7 +185,16 @@ class RiskMeasure(ABC):
             return val, q, None
         return self._value(v, p), None, None
 
-    def _bounds(self, v: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    # Atoms-first variants, used by the Bellman operator on (K, S, A) gathers: vT and pT have
+    # shape (K, ...) and the results shape (...). The defaults move the axis back.
+    def _value_T(self, vT: np.ndarray, pT: np.ndarray) -> np.ndarray:
+        return self._value(np.moveaxis(vT, 0, -1), np.moveaxis(pT, 0, -1))
+
+    def _hinted_T(self, vT: np.ndarray, pT: np.ndarray, hint: np.ndarray | None):
+        """Atoms-first :meth:`_hinted` for values only: returns (value, new hint or None)."""
+        return self._value_T(vT, pT), None
+
+    def _bounds_T(self, vT: np.ndarray, pT: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         """Cheap lower and upper bounds on the value, shape (...), or None if the value is cheap.
 
         The Bellman operator uses them to skip the exact value of actions that cannot be
@@ -215,6 +233,9 @@ class Expectation(RiskMeasure):
 
     def _value(self, v, p):
         return np.einsum("...k,...k->...", v, p)
+
+    def _value_T(self, vT, pT):
+        return (vT * pT).sum(axis=0)
 
     def _value_and_worst_case(self, v, p):
         return self._value(v, p), np.array(p, copy=True)
@@ -257,12 +278,29 @@ class CVaR(RiskMeasure):
     def _value(self, v, p):
         if self.eps == 1.0:
             return np.einsum("...k,...k->...", v, p)
-        # as below, without scattering q back to the original atom order
-        order = np.argsort(-v, axis=-1, kind="stable")
-        ps = np.take_along_axis(p, order, axis=-1)
-        before = np.cumsum(ps, axis=-1) - ps
-        qs = np.clip(np.minimum(ps, self.eps - before), 0.0, None)
-        return np.einsum("...k,...k->...", qs, np.take_along_axis(v, order, axis=-1)) / self.eps
+        if v.shape[-1] > _NETWORK_MAX_ATOMS:
+            return self._value_and_worst_case(v, p)[0]
+        return self._value_T(_atoms_first(v), _atoms_first(p)).reshape(v.shape[:-1])
+
+    def _value_T(self, vT, pT):
+        K = vT.shape[0]
+        if self.eps == 1.0 or K > _NETWORK_MAX_ATOMS:
+            return super()._value_T(vT, pT)
+        # An odd-even transposition sorting network (K rounds of compare-exchanges on whole
+        # vectors, atoms first): for the few atoms of a grid world this is several times
+        # faster than argsort on short rows. Then fill p/eps greedily, largest values first.
+        vs, ps = list(vT), list(pT)
+        for r in range(K):
+            for i in range(r % 2, K - 1, 2):
+                swap = vs[i] < vs[i + 1]
+                vs[i], vs[i + 1] = np.where(swap, vs[i + 1], vs[i]), np.where(swap, vs[i], vs[i + 1])
+                ps[i], ps[i + 1] = np.where(swap, ps[i + 1], ps[i]), np.where(swap, ps[i], ps[i + 1])
+        before = np.zeros(vT.shape[1:])
+        total = np.zeros(vT.shape[1:])
+        for vk, pk in zip(vs, ps, strict=True):
+            total += np.clip(np.minimum(pk, self.eps - before), 0.0, None) * vk
+            before += pk
+        return total / self.eps
 
     def _value_and_worst_case(self, v, p):
         if self.eps == 1.0:
@@ -324,8 +362,17 @@ class EVaR(RiskMeasure):
     def __repr__(self):
         return f"EVaR(eps={self.eps:g})"
 
-    def _bounds(self, v, p):
-        return None if self.eps == 1.0 else _hoeffding_bounds(v, p, self.eps)
+    def _bounds_T(self, vT, pT):
+        return None if self.eps == 1.0 else _hoeffding_bounds_T(vT, pT, self.eps)
+
+    def _value_T(self, vT, pT):
+        return self._hinted_T(vT, pT, None)[0]
+
+    def _hinted_T(self, vT, pT, hint):
+        K, shape = vT.shape[0], vT.shape[1:]
+        h = None if hint is None else hint.reshape(-1)
+        val, _, t = self._evar_T(vT.reshape(K, -1), pT.reshape(K, -1), want_q=False, hint=h)
+        return val.reshape(shape), t.reshape(shape)
 
     def _value(self, v, p):
         return self._evar(v, p, want_q=False)[0]
@@ -337,14 +384,20 @@ class EVaR(RiskMeasure):
         return self._evar(v, p, want_q=want_q, hint=hint)
 
     def _evar(self, v, p, *, want_q: bool, hint: np.ndarray | None = None):
-        # Work in an atoms-first (K, n) layout: with K ~ 4 atoms, reductions over the atoms
-        # are then K - 1 contiguous vector additions instead of short strided sums.
         shape = v.shape
-        K = shape[-1]
+        h = None if hint is None else hint.reshape(-1)
+        val, qT, t = self._evar_T(_atoms_first(v), _atoms_first(p), want_q=want_q, hint=h)
+        q = None if qT is None else np.ascontiguousarray(qT.T).reshape(shape)
+        return val.reshape(shape[:-1]), q, t.reshape(shape[:-1])
+
+    def _evar_T(self, vT, pT, *, want_q: bool, hint: np.ndarray | None = None):
+        """(value, q (K, n) or None, root z* (n,)) on atoms-first (K, n) arrays.
+
+        With K ~ 4 atoms, reductions over the atoms are then K - 1 contiguous vector
+        additions instead of short strided sums.
+        """
         if self.eps == 1.0:
-            return np.einsum("...k,...k->...", v, p), (np.array(p, copy=True) if want_q else None), None
-        vT = np.ascontiguousarray(v.reshape(-1, K).T)
-        pT = np.ascontiguousarray(p.reshape(-1, K).T)
+            return (vT * pT).sum(axis=0), (pT.copy() if want_q else None), np.full(vT.shape[1], np.nan)
         pos = pT > 0
         vmax = np.where(pos, vT, -np.inf).max(axis=0)
         vmin = np.where(pos, vT, np.inf).min(axis=0)
@@ -365,7 +418,7 @@ class EVaR(RiskMeasure):
             with np.errstate(divide="ignore"):
                 logp = np.where(pi > 0, np.log(pi), -np.inf)
             # the root is in units of the scaled values y: z* = t / range
-            t0 = None if hint is None else hint.reshape(-1)[idx] * r
+            t0 = None if hint is None else hint[idx] * r
             t = self._root(y, pi, t0)
             with np.errstate(over="ignore"):  # subnormal ranges: an infinite hint is ignored
                 t_all[idx] = t / r
@@ -373,13 +426,12 @@ class EVaR(RiskMeasure):
             if want_q:
                 qi = pi * np.exp(t * y)
                 qi /= qi.sum(axis=0)
-        t_all = t_all.reshape(shape[:-1])
         if not want_q:
-            return val.reshape(shape[:-1]), None, t_all
+            return val, None, t_all
         q = np.where(at_max, pT, 0.0) / np.maximum(p_at_max, 1e-300)
         if qi is not None:
             q[:, idx] = qi
-        return val.reshape(shape[:-1]), np.ascontiguousarray(q.T).reshape(shape), t_all
+        return val, q, t_all
 
     @staticmethod
     def _log_tilt(t: np.ndarray, y: np.ndarray, logp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
