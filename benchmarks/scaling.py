@@ -1,8 +1,9 @@
 """Scaling of the exact solver with the grid size: time, iterations, peak memory, growth exponent.
 
-Each (size, risk) runs in a fresh subprocess so that its peak resident memory (ru_maxrss) is its
-own. Default sides 10, 30, 100, 300; ``--max-side 1000`` adds the 10^6-state grid (slow today: see
-RESULTS.md).
+Each (size, risk, method) runs in a fresh subprocess so that its peak resident memory
+(ru_maxrss) is its own. Default sides 10, 30, 100, 300; ``--max-side 1000`` adds the
+10^6-state grid. The naive baseline (benchmarks/baseline.py: a fresh sparse LU per Newton step
+from J = 0) runs up to 300x300; at 10^6 states one such LU alone takes about 34 s and 3.8 GB.
 """
 
 import argparse
@@ -22,11 +23,19 @@ import ssprisk
 from ssprisk.rover import RoverGrid
 n, spec = int(sys.argv[1]), sys.argv[2]
 t0 = time.perf_counter(); grid = RoverGrid(n, n, seed=1); build = time.perf_counter() - t0
-t0 = time.perf_counter(); sol = ssprisk.solve(grid.ssp, ssprisk.parse_risk(spec), method="newton")
-t = time.perf_counter() - t0
-print(json.dumps({"side": n, "states": n * n, "risk": sol.risk.name, "seconds": t, "build_seconds": build,
-                  "iterations": sol.n_iter, "residual": sol.residual, "converged": sol.converged,
-                  "peak_MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+risk = ssprisk.parse_risk(spec)
+if sys.argv[3] == "naive":
+    from benchmarks.baseline import naive_newton
+    out = naive_newton(grid.ssp, risk)
+    row = {"seconds": out["seconds"], "iterations": out["steps"], "residual": out["residual"],
+           "converged": out["converged"], "linear_solves": out["lu_solves"], "backend": "direct"}
+else:
+    t0 = time.perf_counter(); sol = ssprisk.solve(grid.ssp, risk, method="newton"); t = time.perf_counter() - t0
+    row = {"seconds": t, "iterations": sol.n_iter, "residual": sol.residual, "converged": sol.converged,
+           "linear_solves": sol.info["linear"]["solves"], "backend": sol.info["linear"]["backend"]}
+row.update(side=n, states=n * n, risk=risk.name, method=sys.argv[3], build_seconds=build,
+           peak_MB=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+print(json.dumps(row))
 """
 
 
@@ -40,18 +49,23 @@ def main():
     rows = []
     for n in sides:
         for spec in ("e", "cvar:0.3", "evar:0.7"):
-            res = subprocess.run([sys.executable, "-c", _CHILD, str(n), spec], capture_output=True, text=True)
-            if res.returncode != 0:
-                raise RuntimeError(res.stderr[-2000:])
-            rows.append(json.loads(res.stdout.strip().splitlines()[-1]))
+            for method in ("newton", "naive") if n <= 300 else ("newton",):
+                cmd = [sys.executable, "-c", _CHILD, str(n), spec, method]
+                res = subprocess.run(cmd, capture_output=True, text=True, cwd=Path(__file__).parent.parent)
+                if res.returncode != 0:
+                    raise RuntimeError(res.stderr[-2000:])
+                rows.append(json.loads(res.stdout.strip().splitlines()[-1]))
     df = pd.DataFrame(rows)
+    cols = ["side", "states", "risk", "method", "seconds", "iterations", "linear_solves", "backend", "converged"]
+    df = df[cols + [c for c in df.columns if c not in cols]]
     # growth exponent: slope of log(time) against log(states), per measure, on the sizes >= 100 states
-    for risk, g in df.groupby("risk"):
+    for (risk, method), g in df.groupby(["risk", "method"]):
         g = g[g.states >= 100]
         if len(g) >= 2:
             slope = np.polyfit(np.log(g.states), np.log(g.seconds), 1)[0]
-            df.loc[df.risk == risk, "growth_exponent"] = slope
-    write(df, args.out, "scaling", title="Scaling of the exact solver (Newton)", x="states", y="seconds", hue="risk")
+            df.loc[(df.risk == risk) & (df.method == method), "growth_exponent"] = slope
+    title = "Scaling of the exact solver (Newton) and the naive baseline"
+    write(df, args.out, "scaling", title=title, x="states", y="seconds", hue=["risk", "method"])
 
 
 if __name__ == "__main__":

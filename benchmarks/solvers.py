@@ -1,4 +1,4 @@
-"""VI, PI and Newton on rover grids (issue: 100x100 CVaR_0.3 < 2 s, EVaR_0.7 < 5 s)."""
+"""VI, PI, Newton and the naive baseline on rover grids (issue #3: 100x100 CVaR_0.3 < 2 s, EVaR_0.7 < 5 s)."""
 
 import warnings
 
@@ -8,6 +8,7 @@ import ssprisk
 from ssprisk import CVaR, EVaR, Expectation
 from ssprisk.rover import RoverGrid
 
+from .baseline import naive_newton
 from .common import best_of, parse, write
 
 
@@ -41,6 +42,21 @@ def main():
                         "rel_diff_to_newton": abs(sol.value_at() - ref) / ref,
                     }
                 )
+            base = naive_newton(grid.ssp, risk)
+            rows.append(
+                {
+                    "grid": f"{n}x{n}",
+                    "states": n * n,
+                    "risk": risk.name,
+                    "method": "naive",
+                    "seconds": base["seconds"],
+                    "iterations": base["steps"],
+                    "converged": base["converged"],
+                    "residual": base["residual"],
+                    "J(s0)": base["J(s0)"],
+                    "rel_diff_to_newton": abs(base["J(s0)"] - ref) / ref,
+                }
+            )
     df = pd.DataFrame(rows)
     write(
         df, args.out, "solvers", title="Exact solvers on rover grids", x="states", y="seconds", hue=["risk", "method"]
