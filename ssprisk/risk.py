@@ -275,13 +275,6 @@ class CVaR(RiskMeasure):
     def __repr__(self):
         return f"CVaR(eps={self.eps:g})"
 
-    def _value(self, v, p):
-        if self.eps == 1.0:
-            return np.einsum("...k,...k->...", v, p)
-        if v.shape[-1] > _NETWORK_MAX_ATOMS:
-            return self._value_and_worst_case(v, p)[0]
-        return self._value_T(_atoms_first(v), _atoms_first(p)).reshape(v.shape[:-1])
-
     def _value_T(self, vT, pT):
         K = vT.shape[0]
         if self.eps == 1.0 or K > _NETWORK_MAX_ATOMS:

@@ -320,3 +320,26 @@ def test_names_and_repr():
     assert Expectation().name == "E"
     assert CVaR(0.3) != EVaR(0.3) and hash(CVaR(0.3)) == hash(CVaR(0.3))
     assert CVaR(0.3) != CVaR(0.3000001)  # equality is exact even where the repr rounds
+
+
+@pytest.mark.parametrize("K", [1, 2, 3, 4, 5, 8, 9])
+@pytest.mark.parametrize("risk", [CVaR(0.3), CVaR(0.05), CVaR(0.999), EVaR(0.7), EVaR(0.05), Expectation()], ids=repr)
+def test_atoms_first_kernels_match_the_reference_values(K, risk):
+    """The Bellman operator's atoms-first kernels (a sorting network for CVaR, warm-started
+    roots for EVaR) give the same values as the public ``value``, ties and zero-probability
+    atoms included."""
+    rng = np.random.default_rng(K)
+    v = np.round(rng.normal(size=(3000, K)) * 10, 1)  # rounding makes ties
+    p = rng.dirichlet(np.ones(K), size=3000)
+    if K > 1:
+        p[::7, K // 2] = 0.0
+        p /= p.sum(axis=1, keepdims=True)
+    ref = risk.value(v, p)
+    vT, pT = np.ascontiguousarray(v.T), np.ascontiguousarray(p.T)
+    tol = 1e-12 * (1 + np.abs(v).max())
+    assert np.abs(risk._value_T(vT, pT) - ref).max() <= tol
+    val, hint = risk._hinted_T(vT, pT, None)
+    assert np.abs(val - ref).max() <= tol
+    if hint is not None:  # warm start from a perturbed problem's roots
+        val2, _ = risk._hinted_T(vT * 1.01, pT, hint)
+        assert np.abs(val2 - risk.value(v * 1.01, p)).max() <= 1.01 * tol
