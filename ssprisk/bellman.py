@@ -188,7 +188,7 @@ def _q(
     minimizer again) or the smallest cheap upper bound of the row. For the greedy step that
     is the same answer at a fraction of the cost.
 
-    ``hint`` (shape (S, A)) holds the risk kernel's warm starts (see ``RiskMeasure._hinted``);
+    ``hint`` (shape (S, A)) holds the risk kernel's warm starts (see ``RiskMeasure._hinted_T``);
     it is read and updated in place.
     """
 
@@ -443,7 +443,7 @@ def _linear_solve(
     """Solve (I - Q) J = c_policy on the unknown states; Q puts ``q`` on the policy's successors.
 
     ``x0`` (shape (S,)) warm-starts an iterative backend, which stops at the relative
-    residual ``rtol`` (see :func:`ssprisk.linalg.solve_absorbing`). Returns (J, "") or
+    residual ``rtol`` (see :meth:`ssprisk.linalg.AbsorbingSolver.solve`). Returns (J, "") or
     (None, reason) when the kernel is improper (singular system).
     """
     ssp = ctx.ssp

@@ -185,6 +185,14 @@ class RiskMeasure(ABC):
             return val, q, None
         return self._value(v, p), None, None
 
+    def _indicator_score(self, mass: np.ndarray, tol: float) -> np.ndarray | None:
+        r"""A score for :math:`\rho(\mathbf 1_B)` from :math:`P(B)` = ``mass`` alone, or None.
+
+        It must be below ``1 - tol`` exactly when :math:`\rho(\mathbf 1_B)` is, and order
+        the masses as :math:`\rho(\mathbf 1_B)` does (the robust attractor only uses that).
+        """
+        return None
+
     # Atoms-first variants, used by the Bellman operator on (K, S, A) gathers: vT and pT have
     # shape (K, ...) and the results shape (...). The defaults move the axis back.
     def _value_T(self, vT: np.ndarray, pT: np.ndarray) -> np.ndarray:
@@ -275,6 +283,9 @@ class CVaR(RiskMeasure):
     def __repr__(self):
         return f"CVaR(eps={self.eps:g})"
 
+    def _indicator_score(self, mass, tol):
+        return np.minimum(1.0, mass / self.eps)  # exactly CVaR(1_B)
+
     def _value_T(self, vT, pT):
         K = vT.shape[0]
         if self.eps == 1.0 or K > _NETWORK_MAX_ATOMS:
@@ -357,6 +368,20 @@ class EVaR(RiskMeasure):
 
     def _bounds_T(self, vT, pT):
         return None if self.eps == 1.0 else _hoeffding_bounds_T(vT, pT, self.eps)
+
+    def _indicator_score(self, mass, tol):
+        r"""EVaR of an indicator with mass m is :math:`x^*(m) = \max\{x : \mathrm{KL}(x\|m) \le
+        \ln(1/arepsilon)\}` (Bernoulli KL), increasing in m and equal to 1 iff m >= eps. As
+        KL(x||m) increases in x > m, :math:`x^* < 1 - tol` iff m < 1 - tol and KL(1 - tol||m)
+        > ln(1/eps): a closed-form decision. The score is then (1 - 2 tol) m (same order)."""
+        m = np.asarray(mass, dtype=np.float64)
+        if self.eps == 1.0:
+            return m
+        x = 1.0 - tol
+        with np.errstate(divide="ignore", invalid="ignore"):
+            kl = x * np.log(x / m) + (1.0 - x) * np.log((1.0 - x) / (1.0 - m))
+        escapes = (m < self.eps) & (m < x) & ((m <= 0) | (kl > self._log_inv_eps))
+        return np.where(escapes, (1.0 - 2.0 * tol) * m, 1.0)
 
     def _value_T(self, vT, pT):
         return self._hinted_T(vT, pT, None)[0]

@@ -237,7 +237,10 @@ def _risk_escape(ssp: SSP, risk: RiskMeasure):
     def escape(pairs, in_set):
         s, a = pairs // A, pairs % A
         outside = (~in_set[ssp.succ[s, a]]).astype(np.float64)
-        return risk._value(outside, ssp.prob[s, a])
+        # rho(1_B) depends on the mass P(B) alone for CVaR and EVaR; a closed-form score
+        # with the same escape decision and ordering saves a root solve per layer
+        score = risk._indicator_score((outside * ssp.prob[s, a]).sum(axis=-1), ESCAPE_TOL)
+        return risk._value(outside, ssp.prob[s, a]) if score is None else score
 
     return escape
 
