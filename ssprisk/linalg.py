@@ -12,7 +12,7 @@ solve) :math:`I - W_{UU}` is a nonsingular M-matrix and :math:`x \ge 0` for :mat
 Two backends:
 
 * ``"direct"``: a fresh sparse LU (SuperLU through :func:`scipy.sparse.linalg.spsolve`).
-  Exact to round-off, and the fastest choice up to a few times :math:`10^4` unknowns. On a
+  Exact to round-off, and the fastest choice up to about :math:`10^4` unknowns. On a
   2-D grid its fill-in grows like :math:`n \log n` and its work like :math:`n^{3/2}`: about
   0.5 s at :math:`9\cdot 10^4` unknowns, but 34 s and 3.8 GB at :math:`10^6`.
 * ``"amg"``: BiCGSTAB preconditioned by one V-cycle of algebraic multigrid with approximate
@@ -46,9 +46,10 @@ __all__ = ["LINEAR_SOLVERS", "AMG_MIN_UNKNOWNS", "AbsorbingSolver", "SingularSys
 #: The accepted values of the ``linear_solver`` option.
 LINEAR_SOLVERS = ("auto", "direct", "amg")
 
-#: ``"auto"`` switches from the direct solve to AMG at this many unknowns (measured crossover
-#: on rover grids, see benchmarks/RESULTS.md).
-AMG_MIN_UNKNOWNS = 40_000
+#: ``"auto"`` switches from the direct solve to AMG at this many unknowns. Measured on rover
+#: grids (full Newton solves): at 10^4 unknowns the two are within 25% of each other, at
+#: 2.25*10^4 AMG is 1.2-1.7x faster and at 6.25*10^4 1.4-2.4x (benchmarks/RESULTS.md).
+AMG_MIN_UNKNOWNS = 15_000
 
 # AIR-preconditioned BiCGSTAB gains about two digits per iteration on rover grids, so the
 # cap only bites when the hierarchy does not fit the matrix (then the direct solve takes over).

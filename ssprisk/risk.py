@@ -101,7 +101,7 @@ def _hoeffding_bounds_T(vT: np.ndarray, pT: np.ndarray, eps: float) -> tuple[np.
     cheap as the bounds.)
     """
     pos = pT > 0
-    mean = (vT * pT).sum(axis=0)
+    mean = np.einsum("k...,k...->...", vT, pT)
     vmax = np.where(pos, vT, -np.inf).max(axis=0)
     vmin = np.where(pos, vT, np.inf).min(axis=0)
     hi = np.minimum(vmax, mean + (vmax - vmin) * math.sqrt(0.5 * math.log(1.0 / eps)))
@@ -243,7 +243,7 @@ class Expectation(RiskMeasure):
         return np.einsum("...k,...k->...", v, p)
 
     def _value_T(self, vT, pT):
-        return (vT * pT).sum(axis=0)
+        return np.einsum("k...,k...->...", vT, pT)  # no (K, ...) temporary
 
     def _value_and_worst_case(self, v, p):
         return self._value(v, p), np.array(p, copy=True)
