@@ -23,7 +23,7 @@ Two backends:
   The cost is linear in :math:`n` (about 0.15 s for :math:`10^{-12}` at :math:`9\cdot10^4`
   unknowns). The hierarchy is rebuilt for every system: its setup is cheap (a fraction of
   a solve), while a stale hierarchy preconditions the next Newton matrix poorly (the policy
-  changes move the "upwind" direction; measured 4x slower). The solve stops at a requested
+  changes move the "upwind" direction; measured up to 3x slower). The solve stops at a requested
   *relative* residual, which the Newton iterations tighten as they converge (an inexact
   Newton method), and the true residual is checked afterwards: if AMG does not reach it,
   the system is solved again with the direct backend, and the fallback is counted.
