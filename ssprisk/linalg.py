@@ -142,8 +142,8 @@ class AbsorbingSolver:
             Warm start for AMG (ignored by the direct solve).
         rtol : float, optional
             AMG stops when :math:`\|b - A x\|_\infty \le \mathrm{rtol}\cdot\max(1,
-            \|x_0\|_\infty, \|b\|_\infty)` (the relative scale of the Bellman residual).
-            Ignored by the direct solve, which is exact to round-off.
+            \|x\|_\infty)` (the relative scale of the Bellman residual); if it cannot, the
+            direct solve takes over. Ignored by the direct solve, which is exact to round-off.
 
         Returns
         -------

@@ -343,3 +343,19 @@ def test_atoms_first_kernels_match_the_reference_values(K, risk):
     if hint is not None:  # warm start from a perturbed problem's roots
         val2, _ = risk._hinted_T(vT * 1.01, pT, hint)
         assert np.abs(val2 - risk.value(v * 1.01, p)).max() <= 1.01 * tol
+
+
+@pytest.mark.parametrize("risk", [CVaR(0.3), CVaR(0.5), EVaR(0.7), EVaR(0.3), EVaR(0.05), EVaR(1.0)], ids=repr)
+def test_indicator_score_decides_like_the_exact_value(risk):
+    """The robust attractor's closed-form escape scores make the same decisions
+    (rho(1_B) < 1 - tol) and the same ordering as the exact values of the indicators."""
+    from ssprisk.wellposed import ESCAPE_TOL
+
+    rng = np.random.default_rng(0)
+    m = np.concatenate([rng.random(5000), [0.0, 1.0, risk.eps, risk.eps * (1 - 1e-9), 1 - 1e-11, 0.5]])
+    exact = risk.value(np.stack([np.ones_like(m), np.zeros_like(m)], -1), np.stack([m, 1 - m], -1))
+    score = risk._indicator_score(m, ESCAPE_TOL)
+    assert np.array_equal(exact < 1 - ESCAPE_TOL, score < 1 - ESCAPE_TOL)
+    esc = np.flatnonzero(score < 1 - ESCAPE_TOL)
+    order = np.argsort(score[esc], kind="stable")
+    assert np.all(np.diff(exact[esc][order]) >= -1e-12)
