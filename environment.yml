@@ -10,6 +10,7 @@ dependencies:
   - pandas=3.1
   - matplotlib=3.11
   - tqdm=4.70
+  - pyamg=5.4
   - clarabel=0.11
   - scs=3.3
   - highspy=1.16
