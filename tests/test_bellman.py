@@ -340,3 +340,15 @@ def test_zero_cost_cycle_is_flagged():
         assert value_iteration(ssp, CVaR(0.3)).value_at() == 0.0
     with pytest.warns(ssprisk.ConvergenceWarning, match="several solutions"):
         assert policy_iteration(ssp, CVaR(0.3)).value_at() == 1.0
+
+
+@pytest.mark.parametrize("method", ["newton", "pi"])
+def test_start_when_the_shortest_path_policy_is_not_robustly_proper(method):
+    """Action 0 (cost 1) reaches the goal w.p. 0.6, so the shortest-path start picks it, but
+    under CVaR_0.3 the adversary keeps it home forever (0.4 > 0.3): its value is infinite.
+    Action 1 (cost 3, goal w.p. 0.9) gives J = 3 + J/3, i.e. J* = 4.5 in closed form."""
+    P = np.array([[[0.4, 0.6], [0, 1]], [[0.1, 0.9], [0, 1]]])
+    ssp = ssprisk.SSP.from_dense(P, [[1.0, 3.0], [0.0, 0.0]], goal=1, start=0)
+    assert ssprisk.bellman._shortest_path_policy(ssp, None)[0] == 0
+    sol = solve(ssp, CVaR(0.3), method=method)
+    assert sol.converged and sol.value_at() == pytest.approx(4.5, rel=1e-12) and sol.policy[0] == 1
