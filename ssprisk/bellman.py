@@ -476,10 +476,11 @@ def _linear_solve(
 def _forcing(res: float, tol: float) -> float:
     """Relative accuracy asked of an iterative linear solve at Bellman residual ``res``.
 
-    An inexact Newton forcing term: loose while far from the solution, and tight enough at
-    the end (a tenth of the target) that the linear error never limits the final residual.
+    An inexact Newton forcing term eta = min(1e-3, res): loose while far from the solution,
+    superlinear near it (one step from 1e-5 to 1e-10 instead of two), and never tighter than
+    a tenth of the target, so the linear error never limits the final residual.
     """
-    return max(0.1 * tol, 1e-3 * res)
+    return max(0.1 * tol, min(1e-3, res) * res)
 
 
 def _policy_values(ctx: _Ctx, J: np.ndarray, policy: np.ndarray, *, with_q: bool):
@@ -941,8 +942,9 @@ def newton(
     :func:`policy_iteration` breaks the ties.
 
     The linear solves may be inexact (``linear_solver="amg"``): each is asked for a relative
-    residual of ``max(tol / 10, 1e-3 * r)`` at Bellman residual ``r`` (an inexact Newton
-    method); convergence is always judged on the true Bellman residual.
+    residual of ``max(tol / 10, min(1e-3, r) * r)`` at Bellman residual ``r`` (an inexact
+    Newton method with a superlinear forcing term); convergence is always judged on the true
+    Bellman residual.
 
     Parameters
     ----------
