@@ -575,7 +575,12 @@ def _default_policy0(ctx: _Ctx) -> np.ndarray:
     :func:`_robust_policy0` (proper by construction).
     """
     pol = _shortest_path_policy(ctx.ssp, ctx.allowed)
-    return np.where(pol >= 0, pol, _robust_policy0(ctx))
+    # the goal rows are -1 but need no action; only compute the robust policy (a certificate
+    # when check_wellposed=False) if some other state is left undefined
+    undefined = (pol < 0) & ~ctx.ssp.is_goal
+    if undefined.any():
+        pol = np.where(undefined, _robust_policy0(ctx), pol)
+    return np.maximum(pol, 0)
 
 
 def _robust_policy0(ctx: _Ctx) -> np.ndarray:

@@ -25,9 +25,9 @@ import sys
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.sparse.linalg as spla
 
 from .bellman import _reachers
+from .linalg import AbsorbingSolver
 from .mdp import restricted_system
 from .rover import RoverGrid
 
@@ -100,8 +100,7 @@ def _absorbing_failure(ssp, policy: np.ndarray, blocked: np.ndarray) -> np.ndarr
     x = np.zeros(S)
     x[blocked] = 1.0
     if idx.size:
-        sol = spla.spsolve(A, b) if idx.size > 1 else b / A.toarray()[0]
-        x[idx] = np.clip(np.atleast_1d(sol), 0.0, 1.0)
+        x[idx] = np.clip(AbsorbingSolver("direct").solve(A, b), 0.0, 1.0)
     return x
 
 
