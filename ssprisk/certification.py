@@ -232,6 +232,7 @@ def finish(
     that is not converged raises :class:`~ssprisk.ConvergenceError` (ill-posed problems
     raised :class:`~ssprisk.IllPosedError` before); with ``"return"`` it is returned as is.
     """
+    ctx.meter.close()
     status, message = rec.status, rec.message
     if rec.J is None:  # no finite values: an overflow
         rec = dataclasses.replace(rec, J=np.where(ctx.unknown, np.inf, 0.0))

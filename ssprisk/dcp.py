@@ -83,6 +83,7 @@ from .errors import IllPosedError, SolverError
 from .evaluation import ill_posed_solution
 from .mdp import SSP
 from .operators import greedy, q_values, relative_residual
+from .progress import dccp_progress
 from .risk import CVaR, EVaR, Expectation, RiskMeasure
 from .settings import DCPSettings
 from .solution import Solution
@@ -438,7 +439,8 @@ def _run_dccp(prog: DCProgram, ssp: SSP, s: DCPSettings, solver: str) -> tuple[s
         # its bounds; that failure is reported through the status, not as a warning.
         with _quiet_sparse_values(), np.errstate(over="ignore", invalid="ignore"):
             engine = DCCP(prog.problem, settings=settings, solver=solver, **s.solver_options)
-            engine()
+            with dccp_progress(int(s.max_iter), s.progress):
+                engine()
     except NonDCCPError as exc:
         raise SolverError(
             f"dccp failed to linearize the program ({exc}). For the paper's EVaR formulation this "

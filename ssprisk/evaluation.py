@@ -32,6 +32,7 @@ from .graph import reachers, usable_actions, zero_cost_trap
 from .linalg import AbsorbingSolver, SingularSystemError, resolve_linear_solver, restricted_system
 from .mdp import SSP, check_ssp
 from .operators import policy_values, relative_residual
+from .progress import IterationProgress
 from .risk import RiskMeasure, check_risk
 from .solution import Solution
 from .status import ILL_POSED, MAX_ITER, OPTIMAL, OVERFLOW
@@ -68,6 +69,8 @@ class SolveContext:
         The risk kernel's restart points (NaN: none).
     c_min : float
         The smallest cost of an allowed pair at an unknown state (0 with zero-cost actions).
+    meter : IterationProgress
+        The bar over the outer iterations (shown on large models, see :mod:`ssprisk.progress`).
     """
 
     ssp: SSP
@@ -78,6 +81,7 @@ class SolveContext:
     t0: float
     lin: AbsorbingSolver = field(default_factory=AbsorbingSolver)
     warm: np.ndarray | None = None
+    meter: IterationProgress = field(default_factory=lambda: IterationProgress("", 0, False))
     c_min: float = field(init=False)
 
     def __post_init__(self):
@@ -155,9 +159,19 @@ def _given_certificate(ssp: SSP, risk: RiskMeasure, cert: RobustCertificate) -> 
 
 
 def make_context(
-    ssp: SSP, risk: RiskMeasure, *, check_wellposed: bool, on_failure: str, linear_solver: str = "auto", cert=None
+    ssp: SSP,
+    risk: RiskMeasure,
+    *,
+    check_wellposed: bool,
+    on_failure: str,
+    linear_solver: str = "auto",
+    cert=None,
+    progress: bool | None = False,
+    name: str = "solve",
 ) -> SolveContext:
     """Check the arguments, warn about zero-cost traps and certify finiteness.
+
+    ``progress`` and ``name`` set up the bar over the solver's iterations (``ctx.meter``).
 
     Raises :class:`~ssprisk.IllPosedError` when the certificate proves infinite values and
     ``on_failure="raise"``; otherwise the context is restricted to the finite states.
@@ -191,7 +205,8 @@ def make_context(
             "solution unique.",
             ConvergenceWarning,
         )
-    return SolveContext(ssp, risk, finite, allowed, cert, t0, lin)
+    meter = IterationProgress(name, S, progress)
+    return SolveContext(ssp, risk, finite, allowed, cert, t0, lin, meter=meter)
 
 
 def worst_case_solve(

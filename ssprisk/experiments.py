@@ -22,6 +22,7 @@ from .dcp import solve_dcp
 from .errors import IllPosedError, SolverError
 from .examples import one_state_example
 from .mdp import SSP
+from .progress import bar
 from .risk import CVaR, EVaR, Expectation, RiskMeasure
 from .rover import PAPER_SIZES, RoverGrid, paper_grid
 from .simulate import simulate
@@ -30,6 +31,10 @@ from .wellposed import check_assumption1, proposition2_bound, robust_certificate
 
 __all__ = [
     "PAPER_RISKS",
+    "SLIPS",
+    "QUICK_SLIPS",
+    "TABLE1_SEED",
+    "SENSITIVITY_SEED",
     "paper_table",
     "table1",
     "paper_claims",
@@ -51,6 +56,9 @@ __all__ = [
 #: Slip probabilities of the sensitivity study (full run, and ``--quick``).
 SLIPS = (0.0, 0.05, 0.1, 0.15, 0.2)
 QUICK_SLIPS = (0.0, 0.1, 0.2)
+#: The Monte Carlo seeds of :func:`table1` and :func:`sensitivity` (each row derives its own).
+TABLE1_SEED = 2021
+SENSITIVITY_SEED = 7
 
 #: The five risk measures of Table 1, in the paper's order.
 PAPER_RISKS: tuple[RiskMeasure, ...] = (Expectation(), CVaR(0.7), CVaR(0.3), EVaR(0.7), EVaR(0.3))
@@ -80,11 +88,12 @@ def table1(
     runs: int = 10_000,
     paper_runs: int = 100,
     include_dcp: bool = True,
-    seed: int = 2021,
+    seed: int = TABLE1_SEED,
     slip: float = 0.1,
     slip_model: str = "uniform",
     sizes=PAPER_SIZES,
     risks=PAPER_RISKS,
+    progress: bool | None = None,
 ) -> pd.DataFrame:
     """Reproduce Table 1.
 
@@ -102,6 +111,8 @@ def table1(
         The assumed transition model (see :mod:`ssprisk.rover`).
     sizes, risks
         Subsets of the paper's grids and measures.
+    progress : None, True or False, optional
+        A bar over the rows (None: only on a terminal; see :mod:`ssprisk.progress`).
 
     Returns
     -------
@@ -121,9 +132,11 @@ def table1(
     """
     ref = paper_table()
     rows = []
+    pbar = bar(total=len(sizes) * len(risks), desc="Table 1", unit="row", progress=progress)
     for M, N in sizes:
         grid = paper_grid(M, N, slip=slip, slip_model=slip_model)  # raises for a size not in Table 1
         for k, risk in enumerate(risks):
+            pbar.set_postfix_str(f"{M}x{N} {risk.name}")
             row = {"grid": f"{M}x{N}", "risk": risk.name, "n_uncertain": len(grid.uncertain)}
             cert = robust_certificate(grid.ssp, risk)
             row["finite"], row["bound"] = cert.finite, cert.bound
@@ -146,6 +159,8 @@ def table1(
             row["time_paper_s"] = float(p.time_paper_s.iloc[0]) if len(p) else np.nan
             row["fr_paper"] = float(p.failure_rate_paper.iloc[0]) if len(p) else np.nan
             rows.append(row)
+            pbar.update()
+    pbar.close()
     return pd.DataFrame(rows)
 
 
@@ -191,9 +206,12 @@ def sensitivity(
     risks=PAPER_RISKS,
     slip_model: str = "uniform",
     runs: int = 2000,
-    seed: int = 7,
+    seed: int = SENSITIVITY_SEED,
+    progress: bool | None = None,
 ) -> pd.DataFrame:
     """:math:`J^*(s_0)` and the failure rate as functions of the unknown slip probability.
+
+    ``progress`` shows a bar over the rows (None: only on a terminal).
 
     Returns
     -------
@@ -205,10 +223,12 @@ def sensitivity(
     """
     ref = paper_table()
     rows = []
+    pbar = bar(total=len(sizes) * len(slips) * len(risks), desc="sensitivity", unit="row", progress=progress)
     for M, N in sizes:
         for slip in slips:
             grid = paper_grid(M, N, slip=slip, slip_model=slip_model)
             for k, risk in enumerate(risks):
+                pbar.update()
                 sol = solve(grid.ssp, risk, on_failure="return")
                 pol = np.where(sol.policy >= 0, sol.policy, 0)
                 mc = simulate(grid, pol, runs=runs, seed=seed + k, exact=True, progress=False)
@@ -227,6 +247,7 @@ def sensitivity(
                         "fr_paper": float(p.failure_rate_paper.iloc[0]) if len(p) else np.nan,
                     }
                 )
+    pbar.close()
     return pd.DataFrame(rows)
 
 

@@ -37,6 +37,7 @@ import numpy as np
 
 from .graph import reachers
 from .mdp import SSP
+from .progress import ITERATION_MIN_STATES, bar, check_progress
 
 __all__ = ["RoverGrid", "paper_grid", "PAPER_SIZES", "PAPER_SEEDS", "PAPER_UNCERTAIN", "ACTIONS", "ARROWS"]
 
@@ -48,6 +49,7 @@ ARROWS = ("→", "←", "↑", "↓")
 
 #: The three grid sizes of Table 1 and their numbers of uncertain obstacles.
 PAPER_SIZES = ((4, 5), (10, 10), (10, 20))
+_BYTES_PER_CELL = 2500  # see RoverGrid.memory_estimate
 PAPER_UNCERTAIN = {(4, 5): 2, (10, 10): 4, (10, 20): 8}
 #: Fixed seeds of the obstacle layouts used by Table 1 (chosen once, before any result was
 #: seen; every run of the table uses the same maps).
@@ -82,6 +84,9 @@ class RoverGrid:
         With ``obstacles``: which of them are uncertain.
     displace_prob : float, optional
         Probability that an uncertain obstacle moves in a realized map (default 0.2).
+    progress : None, True or False, optional
+        A bar over the construction's stages on grids of at least
+        :data:`ssprisk.progress.ITERATION_MIN_STATES` cells (None: only on a terminal).
 
     Attributes
     ----------
@@ -116,6 +121,7 @@ class RoverGrid:
         obstacles=None,
         uncertain=None,
         displace_prob: float = 0.2,
+        progress: bool | None = None,
     ):
         for name, v in (("M", M), ("N", N)):
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
@@ -130,6 +136,7 @@ class RoverGrid:
             raise ValueError(f"obstacle_fraction must lie in [0, 1), got {obstacle_fraction!r}")
         if not (0.0 <= float(displace_prob) <= 1.0):
             raise ValueError(f"displace_prob must lie in [0, 1], got {displace_prob!r}")
+        check_progress(progress)
         c_free, c_obs, c_goal = (float(c) for c in costs)
         if c_goal != 0.0:
             raise ValueError(f"the goal must be cost-free (costs[2] = 0), got {c_goal}")
@@ -139,6 +146,11 @@ class RoverGrid:
         self.seed = seed
         self.displace_prob = float(displace_prob)
         self.start_state, self.goal_state = 0, self.M * self.N - 1
+        # three stages (layout, transitions, uncertain moves); a bar only on large grids
+        big = self.M * self.N >= ITERATION_MIN_STATES
+        pbar = bar(
+            total=3, desc=f"building the {self.M}x{self.N} grid", unit="stage", progress=progress if big else False
+        )
         if obstacles is not None:
             obs = np.unique([self.state(r, c) for r, c in obstacles]).astype(np.int64)
             if np.isin([self.start_state, self.goal_state], obs).any():
@@ -154,8 +166,27 @@ class RoverGrid:
                 raise ValueError(f"n_uncertain must lie in [0, {n_obs}] (the number of obstacles), got {n_uncertain}")
             obs, unc = self._random_layout(n_obs, int(n_uncertain), np.random.default_rng(seed))
         self.obstacles, self.uncertain = obs, unc
+        pbar.update()
         self.ssp = self._build_ssp()
+        pbar.update()
         self._neighbours = self._uncertain_moves()
+        pbar.update()
+        pbar.close()
+
+    @staticmethod
+    def memory_estimate(M: int, N: int) -> int:
+        """Bytes that building and solving an ``M`` x ``N`` grid takes at its peak, estimated.
+
+        Measured peaks (resident memory above the interpreter's, ``ssprisk solve``) are 1.5-2.0
+        KB per cell from 200x200 to 800x800 for E, CVaR and EVaR: the (S, 4, 4) successor and
+        probability arrays, the sparse systems and the solver's work arrays. The estimate,
+        2.5 KB per cell, leaves a margin; it is meant to refuse requests that cannot fit
+        before allocating anything, not to plan memory to the byte.
+
+        >>> RoverGrid.memory_estimate(1000, 1000) / 1e9
+        2.5
+        """
+        return int(M) * int(N) * _BYTES_PER_CELL
 
     # ---------------------------------------------------------------- coordinates
     def state(self, row: int, col: int) -> int:
@@ -282,9 +313,18 @@ class RoverGrid:
         """One realized map: a boolean obstacle mask of shape (S,). See :meth:`sample_maps`."""
         return self.sample_maps(1, rng)[0]
 
-    def render(self, policy=None) -> str:
-        """A text picture of the grid (top row first): ``#`` obstacle, ``?`` uncertain,
-        ``S`` start, ``G`` goal, and the policy's arrows on free cells."""
+    def render(self, policy=None, *, legend: bool = False) -> str:
+        """A text picture of the grid, top row first, three characters per cell.
+
+        ``#`` obstacle, ``?`` uncertain obstacle, ``G`` goal, ``.`` a free cell (or the
+        policy's arrow there); the start is bracketed, ``[S]`` or ``[→]``. With ``legend`` a
+        last line says so.
+
+        >>> print(RoverGrid(2, 3, obstacles=[(0, 1)]).render(legend=True))
+         .  .  G
+        [S] #  .
+        legend: # obstacle, ? uncertain obstacle, G goal, [ ] the start
+        """
         a = self.as_array()
         lines = []
         for r in range(self.M - 1, -1, -1):
@@ -298,8 +338,11 @@ class RoverGrid:
                     ch = ARROWS[int(policy[s])]
                 else:
                     ch = {0: ".", 1: "#", 2: "?", 3: "S"}[int(t)]
-                row.append(ch)
-            lines.append(" ".join(row))
+                row.append(f"[{ch}]" if s == self.start_state else f" {ch} ")
+            lines.append("".join(row).rstrip())
+        if legend:
+            arrows = ", arrows the policy" if policy is not None else ""
+            lines.append(f"legend: # obstacle, ? uncertain obstacle, G goal, [ ] the start{arrows}")
         return "\n".join(lines)
 
     def __repr__(self) -> str:

@@ -24,6 +24,10 @@ Options common to the exact solvers (:class:`VISettings`, :class:`PISettings`,
 ``on_failure`` : {"raise", "return"}
     When the values are infinite: raise :class:`~ssprisk.IllPosedError`, or return the
     :class:`~ssprisk.Solution` with status ``"ill_posed"``.
+``progress`` : None, True or False
+    A bar over the outer iterations with the residual and the elapsed time, on models of at
+    least :data:`ssprisk.progress.ITERATION_MIN_STATES` states (the DCP: over dccp's
+    iterations, at any size); None (default) only when stderr is a terminal.
 ``linear_solver`` : {"auto", "direct", "amg"}
     Backend of the sparse linear solves (see :mod:`ssprisk.linalg`): a fresh sparse LU,
     warm-started algebraic multigrid, or ``"auto"`` (LU below
@@ -40,6 +44,7 @@ from typing import Any, Literal
 import numpy as np
 
 from .linalg import LINEAR_SOLVERS
+from .progress import check_progress
 from .wellposed import RobustCertificate
 
 __all__ = [
@@ -77,16 +82,18 @@ def _choice(name: str, x, allowed) -> None:
 
 @dataclass(frozen=True, kw_only=True)
 class BaseSettings:
-    """Options every method has: ``tol``, ``max_iter``, ``on_failure`` (see the module docstring)."""
+    """Options every method has: ``tol``, ``max_iter``, ``on_failure``, ``progress`` (see the module docstring)."""
 
     tol: float = 1e-8
     max_iter: int = 100
     on_failure: Literal["raise", "return"] = "raise"
+    progress: bool | None = None
 
     def __post_init__(self):
         _positive_real("tol", self.tol)
         _positive_int("max_iter", self.max_iter)
         _choice("on_failure", self.on_failure, ON_FAILURE)
+        check_progress(self.progress)
 
     @classmethod
     def build(cls, settings: BaseSettings | None = None, **options: Any):

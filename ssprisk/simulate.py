@@ -22,18 +22,17 @@ from __future__ import annotations
 
 import math
 import numbers
-import sys
 from dataclasses import dataclass, field
 
 import numpy as np
-from tqdm import tqdm
 
 from .graph import reachers
 from .linalg import AbsorbingSolver, restricted_system
 from .mdp import SSP
+from .progress import bar, check_progress
 from .rover import RoverGrid
 
-__all__ = ["MonteCarloResult", "simulate", "exact_failure_probability", "wilson_interval"]
+__all__ = ["MonteCarloResult", "simulate", "exact_failure_probability", "wilson_interval", "memory_estimate"]
 
 
 def wilson_interval(k: int, n: int, *, z: float = 1.959963984540054) -> tuple[float, float]:
@@ -136,6 +135,20 @@ def exact_failure_probability(grid: RoverGrid, policy, obstacle_map=None) -> flo
     return float(_absorbing_failure(ssp, pol, blocked)[ssp.start])
 
 
+def memory_estimate(n_states: int, runs: int, *, maps: bool = True) -> int:
+    """Bytes that :func:`simulate` takes at its peak for ``runs`` runs on ``n_states`` states.
+
+    All runs advance together: per run about 150 bytes of state, cost, length and sampling
+    arrays, and with sampled obstacle maps (a :class:`~ssprisk.RoverGrid`) the (runs, S)
+    boolean maps and the copies ``numpy.unique`` makes of them for the exact rate, about 3
+    bytes per state. Used to refuse a request that cannot fit before allocating it.
+
+    >>> memory_estimate(200, 10**6) / 1e6
+    750.0
+    """
+    return int(runs) * (150 + (3 * int(n_states) if maps else 0))
+
+
 def _count(x, name: str) -> int:
     """A positive integer option (bools, floats and infinities are rejected by name)."""
     if isinstance(x, bool | np.bool_) or not isinstance(x, numbers.Integral):
@@ -181,8 +194,9 @@ def simulate(
         the Rao-Blackwellized failure rate over the runs' maps.
     failure : array_like of bool, shape (S,), or of int, optional
         Failure states of an SSP (absorbing for the rollout); not for a RoverGrid.
-    progress : bool, optional
-        Show a tqdm bar; by default only when stderr is a terminal.
+    progress : None, True or False, optional
+        A tqdm bar over the finished runs: None (default) only when stderr is a terminal
+        (see :mod:`ssprisk.progress`).
 
     Returns
     -------
@@ -198,6 +212,7 @@ def simulate(
         raise TypeError(f"model must be a RoverGrid or an SSP, got {type(model).__name__}")
     pol = ssp.check_policy(policy)
     runs = _count(runs, "runs")
+    check_progress(progress)
     max_steps = 20 * ssp.n_states if max_steps is None else _count(max_steps, "max_steps")
     rng = np.random.default_rng(seed)
     fail = _failure_mask(ssp, failure)
@@ -263,8 +278,7 @@ def _rollouts(ssp: SSP, pol, runs, rng, max_steps, maps, fail, progress):
     costs = np.zeros(runs)
     lengths = np.zeros(runs, dtype=np.int64)
     active = np.arange(runs)
-    show = sys.stderr.isatty() if progress is None else bool(progress)
-    bar = tqdm(total=runs, desc="Monte Carlo", unit="run", leave=False) if show else None
+    pbar = bar(total=runs, desc="Monte Carlo", unit="run", progress=progress)
     if stuck is not None and stuck[ssp.start]:
         active = active[:0]  # the policy never leaves the start's closed class
     for _ in range(max_steps):
@@ -286,9 +300,7 @@ def _rollouts(ssp: SSP, pol, runs, rng, max_steps, maps, fail, progress):
         finished = hit | done_goal
         if stuck is not None:
             finished |= stuck[nxt]
-        if bar is not None:
-            bar.update(int(finished.sum()))
+        pbar.update(int(finished.sum()))
         active = active[~finished]
-    if bar is not None:
-        bar.close()
+    pbar.close()
     return outcome, costs, lengths

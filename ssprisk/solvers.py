@@ -65,9 +65,10 @@ def _bellman(ctx: SolveContext, J: np.ndarray, current: np.ndarray | None = None
     return Q[np.arange(Q.shape[0]), pol], pol
 
 
-def _context(ssp, risk, s) -> SolveContext:
+def _context(ssp, risk, s, name: str) -> SolveContext:
     return make_context(ssp, risk, check_wellposed=s.check_wellposed, on_failure=s.on_failure,
-                        linear_solver=getattr(s, "linear_solver", "auto"), cert=s.certificate)  # fmt: skip
+                        linear_solver=getattr(s, "linear_solver", "auto"), cert=s.certificate,
+                        progress=s.progress, name=name)  # fmt: skip
 
 
 def _certified(ctx: SolveContext, rec: IterationRecord, tol: float):
@@ -174,7 +175,7 @@ def value_iteration(ssp: SSP, risk: RiskMeasure, *, settings: VISettings | None 
         ``residuals`` holds the residual of every sweep.
     """
     s = VISettings.build(settings, **options)
-    ctx = _context(ssp, risk, s)
+    ctx = _context(ssp, risk, s, "value iteration")
     J = np.zeros(ssp.n_states) if s.J0 is None else check_values(ssp, s.J0, "J0", nonneg=True).copy()
     J[ssp.is_goal] = 0.0
     J = np.where(ctx.finite, J, 0.0)
@@ -197,6 +198,7 @@ def value_iteration(ssp: SSP, risk: RiskMeasure, *, settings: VISettings | None 
                 J[b] = Qb.min(axis=1)
             res = relative_residual(J_old, J, unk)
         residuals.append(res)
+        ctx.meter.step(res)
         if res <= ctx.target(s.tol, J):
             status, msg, n = OPTIMAL, f"converged in {it} sweep(s)", it
             break
@@ -244,6 +246,7 @@ def _pi_loop(
         TJ, new = _bellman(ctx, J, current=policy)
         res = relative_residual(J, TJ, unk)
         residuals.append(res)
+        ctx.meter.step(res)
         thr = ctx.target(tol, TJ)
         if res <= thr or np.array_equal(new, policy):
             msg = f"policy stable after {it} improvement(s)" if res > thr else f"converged after {it} improvement(s)"
@@ -281,7 +284,7 @@ def policy_iteration(ssp: SSP, risk: RiskMeasure, *, settings: PISettings | None
         ``stats.inner_iterations`` counts the Newton steps of the evaluations.
     """
     s = PISettings.build(settings, **options)
-    ctx = _context(ssp, risk, s)
+    ctx = _context(ssp, risk, s, "policy iteration")
     pol0 = None if s.policy0 is None else ssp.check_policy(s.policy0)
     rec = _pi_loop(ctx, pol0, s.tol, s.max_iter, s.eval_max_iter)
     if rec.J is None and rec.status == ILL_POSED:
@@ -325,6 +328,7 @@ def _newton_loop(ctx: SolveContext, J: np.ndarray, pol: np.ndarray, tol: float, 
     best_pol = pol
     for it in range(1, max_iter + 1):
         residuals.append(res)
+        ctx.meter.step(res)
         thr = ctx.target(tol, TJ)
         if res <= thr:
             msg = f"converged in {it - 1} Newton step(s), {fallbacks} fallback(s)"
@@ -397,7 +401,7 @@ def newton(ssp: SSP, risk: RiskMeasure, *, settings: NewtonSettings | None = Non
         ``stats.fallbacks`` counts the rejected steps.
     """
     s = NewtonSettings.build(settings, **options)
-    ctx = _context(ssp, risk, s)
+    ctx = _context(ssp, risk, s, "newton")
     if s.policy0 is None:
         # J = 0 is below J*, and at J = 0 every action ties, so the shortest-path policy
         # (kept on ties) picks the first Newton step: no evaluation of a starting policy.

@@ -100,8 +100,12 @@ def test_sample_map_displacement_statistics():
 def test_render_and_coords():
     g = paper_grid(4, 5)
     txt = g.render()
-    assert txt.splitlines()[0].endswith("G") and txt.splitlines()[-1].startswith("S")
+    assert txt.splitlines()[0].endswith("G") and txt.splitlines()[-1].startswith("[S]")
     assert len(txt.splitlines()) == 4 and "→" in g.render(np.zeros(20, dtype=int))
+    # the start keeps its brackets under a policy's arrow; the legend names every symbol
+    with_policy = g.render(np.zeros(20, dtype=int), legend=True).splitlines()
+    assert with_policy[-2].startswith("[→]") and len(with_policy) == 5
+    assert all(sym in with_policy[-1] for sym in ("# obstacle", "? uncertain", "G goal", "[ ] the start"))
     assert g.coords(g.state(2, 3)) == (2, 3)
 
 
