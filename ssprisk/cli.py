@@ -5,10 +5,16 @@
 ``ssprisk figures``    regenerate the figures.
 ``ssprisk demo``       the one-state counterexample to Proposition 2.
 
-Every expected failure is one line on stderr with an exit status: 2 for bad arguments and
-output paths that cannot be written (checked before any computation), 1 for a solve that is
-ill-posed or not converged (no unsolved value is printed as ``J*(s0)``) and other errors, 130
-for an interrupt. Outputs are written atomically (:mod:`ssprisk.outputs`).
+Every expected failure is one line on stderr with an exit status: 2 for bad arguments,
+output paths that cannot be written, a complete earlier run in ``--out`` (without
+``--force``) and requests whose estimated memory exceeds the available memory, all checked
+before any computation; 1 for a solve that is ill-posed or not converged (no unsolved value
+is printed as ``J*(s0)``) and other errors; 130 for an interrupt.
+
+``reproduce`` and ``figures`` stage their outputs and move them into place only when all
+exist, then write ``manifest.json`` (:mod:`ssprisk.outputs`); the data files hold no
+timings (those go to ``timings.csv``), so two runs give byte-identical tables. Progress bars
+go to stderr, on a terminal or with ``--progress`` (:mod:`ssprisk.progress`).
 """
 
 from __future__ import annotations
@@ -26,10 +32,20 @@ from . import __version__
 from .api import solve
 from .errors import IllPosedError
 from .examples import one_state_example
-from .experiments import QUICK_SLIPS, SLIPS, paper_claims, sensitivity, table1, table1_markdown
-from .outputs import atomic_path, write_text
+from .experiments import (
+    QUICK_SLIPS,
+    SENSITIVITY_SEED,
+    SLIPS,
+    TABLE1_SEED,
+    paper_claims,
+    sensitivity,
+    table1,
+    table1_markdown,
+)
+from .outputs import MANIFEST, read_manifest, staged_folder, write_manifest
 from .risk import CVaR, EVaR, Expectation, parse_risk
-from .rover import PAPER_SEEDS, PAPER_UNCERTAIN, RoverGrid
+from .rover import PAPER_SEEDS, PAPER_SIZES, PAPER_UNCERTAIN, RoverGrid
+from .simulate import memory_estimate
 from .status import ILL_POSED
 from .wellposed import proposition2_bound, robust_certificate
 
@@ -94,6 +110,36 @@ def _writable_folder(path: Path, option: str) -> Path:
     return path
 
 
+def _available_memory() -> int | None:
+    """Bytes of memory available to a new allocation (Linux ``MemAvailable``), or None if unknown."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def _check_memory(needed: int, what: str, remedy: str) -> None:
+    """Refuse, before allocating, a request whose estimated peak exceeds the available memory."""
+    avail = _available_memory()
+    if avail is not None and needed > avail:
+        raise _UsageError(
+            f"{what} needs about {needed / 1e9:.3g} GB (estimated) but this machine has "
+            f"{avail / 1e9:.3g} GB available; {remedy}"
+        )
+
+
+def _check_runs_memory(runs: int) -> None:
+    n_states = max(M * N for M, N in PAPER_SIZES)
+    _check_memory(memory_estimate(n_states, runs), f"--runs {runs}", "use fewer --runs")
+
+
 def _slip_arg(text: str) -> float:
     try:
         v = float(text)
@@ -122,11 +168,14 @@ def _solve(args) -> int:
     M, N = args.grid
     if args.plot:
         _writable_folder(Path(args.plot).parent, "--plot's folder")
+    _check_memory(RoverGrid.memory_estimate(M, N), f"a {M}x{N} grid", "use a smaller --grid")
     n_unc = PAPER_UNCERTAIN.get((M, N), 0)
     seed = args.seed if args.seed is not None else PAPER_SEEDS.get((M, N), 0)
-    grid = RoverGrid(M, N, slip=args.slip, slip_model=args.slip_model, n_uncertain=n_unc, seed=seed)
+    grid = RoverGrid(
+        M, N, slip=args.slip, slip_model=args.slip_model, n_uncertain=n_unc, seed=seed, progress=args.progress
+    )
     risk = args.risk
-    sol = solve(grid.ssp, risk, method=args.method, on_failure="return")
+    sol = solve(grid.ssp, risk, method=args.method, on_failure="return", progress=args.progress)
     # the certificate the solver used (the DCP computes its own bound, not this verdict)
     cert = sol.certificate if sol.certificate is not None else robust_certificate(grid.ssp, risk, bound=False)
     head = f"{M}x{N} rover grid, slip {args.slip:g} ({args.slip_model}), seed {seed}"
@@ -143,7 +192,7 @@ def _solve(args) -> int:
     )
     verdict = "finite" if cert.finite else f"INFINITE values at {cert.offending_states.size} state(s)"
     print(f"robust certificate: {verdict}")
-    print(grid.render(sol.policy))
+    print(grid.render(sol.policy, legend=True))
     if args.plot:
         from .figures import plot_policy, save  # matplotlib only when drawing
 
@@ -154,25 +203,51 @@ def _solve(args) -> int:
     return 0 if sol.converged else 1
 
 
-def _reproduce(args) -> int:
-    out = _writable_folder(Path(args.out), "--out")
-    runs = args.runs if args.runs is not None else (1000 if args.quick else 10_000)
+_TIME_COLUMNS = ("time_s", "time_dcp_exact", "time_dcp_paper")
+
+
+def _refuse_complete_run(out: Path, force: bool) -> None:
+    """A folder with a manifest holds a complete run: replace it only with ``--force``."""
+    if not force and read_manifest(out) is not None:
+        raise _UsageError(
+            f"--out {str(out)!r} already holds a complete run ({MANIFEST}); "
+            "pass --force to replace it, or name another folder"
+        )
+
+
+def _finish_stage(stage: Path, out: Path) -> list[str]:
+    """The staged file names; the old manifest goes first, so a half-moved folder has none."""
+    (out / MANIFEST).unlink(missing_ok=True)
+    return sorted(str(p.relative_to(stage)) for p in stage.rglob("*") if p.is_file())
+
+
+def _reproduce_tables(args, stage: Path, runs: int, timings: dict):
     t0 = time.perf_counter()
-    table = table1(runs=runs, include_dcp=not args.no_dcp and not args.quick)
+    table = table1(runs=runs, include_dcp=not args.no_dcp and not args.quick, progress=args.progress)
+    timings["table1"] = time.perf_counter() - t0
     claims = paper_claims(table)
+    t0 = time.perf_counter()
     slips = QUICK_SLIPS if args.quick else SLIPS
-    sens = sensitivity(slips=slips, runs=200 if args.quick else 2000)
-    for name, frame in (("table1.csv", table), ("sensitivity.csv", sens), ("claims.csv", claims)):
-        with atomic_path(out / name) as tmp:  # an interrupt never leaves a partial file under `name`
-            frame.to_csv(tmp, index=False)
+    sens = sensitivity(slips=slips, runs=200 if args.quick else 2000, progress=args.progress)
+    timings["sensitivity"] = time.perf_counter() - t0
+    # the data files hold no timings, so two runs give byte-identical tables
+    times = table[["grid", "risk", *(c for c in (*_TIME_COLUMNS, "time_paper_s") if c in table)]]
+    data = table.drop(columns=[c for c in _TIME_COLUMNS if c in table])
+    for name, frame in (
+        ("table1.csv", data),
+        ("sensitivity.csv", sens),
+        ("claims.csv", claims),
+        ("timings.csv", times),
+    ):
+        frame.to_csv(stage / name, index=False)
     md = [
         "# Table 1 of Ahmadi et al. (CDC 2021): ours next to the paper's",
         "",
         f"Monte Carlo: {runs} runs per row (F.R. all runs) and 100 runs (F.R. 100 runs, as in the paper); "
         "F.R. exact is the Rao-Blackwellized (exact per map) failure rate. Transition model: uniform wind, "
-        "slip 0.1 (the paper's Figure 2 is missing; see the sensitivity table).",
+        "slip 0.1 (the paper's Figure 2 is missing; see the sensitivity table). Solve times: timings.csv.",
         "",
-        table1_markdown(table),
+        table1_markdown(table, timings=False),
         "",
         "## The paper's claims, checked on our numbers",
         "",
@@ -180,10 +255,32 @@ def _reproduce(args) -> int:
         "|---|---|---|---|",
         *(f"| {r.grid} | {r.claim} | {'yes' if r.holds else 'no'} | {r.detail} |" for r in claims.itertuples()),
     ]
-    write_text(out / "table1.md", "\n".join(md) + "\n")
-    from . import figures  # matplotlib only when drawing
+    (stage / "table1.md").write_text("\n".join(md) + "\n", encoding="utf-8")
+    return table, sens, claims
 
-    paths = figures.main(out, table=table, sens=sens, quick=args.quick)
+
+def _reproduce(args) -> int:
+    out = _writable_folder(Path(args.out), "--out")
+    _refuse_complete_run(out, args.force)
+    runs = args.runs if args.runs is not None else (1000 if args.quick else 10_000)
+    _check_runs_memory(runs)
+    t_start = time.perf_counter()
+    timings: dict[str, float] = {}
+    with staged_folder(out) as stage:  # an interrupt leaves the previous run as it was
+        table, sens, claims = _reproduce_tables(args, stage, runs, timings)
+        from . import figures  # matplotlib only when drawing
+
+        t0 = time.perf_counter()
+        n_fig = len(figures.main(stage, table=table, sens=sens, quick=args.quick))
+        timings["figures"] = time.perf_counter() - t0
+        names = _finish_stage(stage, out)
+    timings["total"] = time.perf_counter() - t_start
+    seeds = {
+        "table1": TABLE1_SEED,
+        "sensitivity": SENSITIVITY_SEED,
+        "maps": {f"{m}x{n}": v for (m, n), v in PAPER_SEEDS.items()},
+    }
+    write_manifest(out, names, command=args.command_line, seeds=seeds, timings=timings)
     with pandas.option_context("display.width", 200, "display.max_columns", 20, "display.precision", 4):
         cols = ["grid", "risk", "J", "J_paper", "fr", "fr_exact", "fr_paper"]
         if "J_dcp_exact" in table:
@@ -192,8 +289,8 @@ def _reproduce(args) -> int:
         print()
         print(claims.to_string(index=False))
     print(
-        f"\nwrote {out / 'table1.csv'}, {out / 'table1.md'}, {len(paths)} figure files "
-        f"in {time.perf_counter() - t0:.1f} s"
+        f"\nwrote {out / 'table1.csv'}, {out / 'table1.md'}, {n_fig} figure files and {out / MANIFEST} "
+        f"in {timings['total']:.1f} s"
     )
     return 0
 
@@ -201,10 +298,36 @@ def _reproduce(args) -> int:
 def _figures(args) -> int:
     from . import figures  # matplotlib only when drawing
 
-    _writable_folder(Path(args.out), "--out")
-    for p in figures.main(args.out, runs=args.runs, quick=args.quick):
-        print(p)
+    out = _writable_folder(Path(args.out), "--out")
+    _refuse_complete_run(out, args.force)
+    _check_runs_memory(args.runs)
+    t0 = time.perf_counter()
+    with staged_folder(out) as stage:
+        figures.main(stage, runs=args.runs, quick=args.quick, progress=args.progress)
+        names = _finish_stage(stage, out)
+    write_manifest(out, names, command=args.command_line, timings={"total": time.perf_counter() - t0})
+    for name in names:
+        print(out / name)
     return 0
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--progress",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="progress bars on stderr (default: only when stderr is a terminal)",
+    )
+
+
+def _output_options(p: argparse.ArgumentParser, default: str) -> None:
+    p.add_argument("--out", default=default, help=f"output folder (default: {default})")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace a complete earlier run in --out (one with a manifest.json); default: refuse",
+    )
+    _common(p)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -213,31 +336,38 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     r = sub.add_parser("reproduce", help="reproduce Table 1 and all figures")
-    r.add_argument("--out", default="reproduce-out", help="output folder (default: reproduce-out)")
-    r.add_argument("--runs", type=_positive_int, default=None, help="Monte Carlo runs per row (default 10000)")
-    r.add_argument("--quick", action="store_true", help="1000 runs, fewer slips, no DCPs (about 15 s)")
-    r.add_argument("--no-dcp", action="store_true", help="skip the DCP columns")
+    _output_options(r, "reproduce-out")
+    r.add_argument(
+        "--runs", type=_positive_int, default=None, help="Monte Carlo runs per row (default 10000, quick 1000)"
+    )
+    r.add_argument("--quick", action="store_true", help="1000 runs, three slips, no DCPs (about 15 s; default: off)")
+    r.add_argument("--no-dcp", action="store_true", help="skip the DCP columns (default: solve both DCPs)")
     r.set_defaults(func=_reproduce)
 
     s = sub.add_parser("solve", help="solve one rover grid under one risk measure")
     s.add_argument("--grid", type=_grid_arg, default=(10, 10), help="MxN, e.g. 10x20 (default 10x10)")
-    s.add_argument("--risk", type=_risk_arg, default="cvar:0.3", help="e, cvar:EPS, evar:EPS, max, msd:KAPPA")
-    s.add_argument("--slip", type=_slip_arg, default=0.1, help="slip probability (default 0.1)")
+    s.add_argument(
+        "--risk", type=_risk_arg, default="cvar:0.3", help="e, cvar:EPS, evar:EPS, max or msd:KAPPA (default cvar:0.3)"
+    )
+    s.add_argument("--slip", type=_slip_arg, default=0.1, help="slip probability in [0, 1) (default 0.1)")
     s.add_argument(
         "--slip-model",
         choices=("uniform", "lateral"),
         default="uniform",
         help="where a slip goes: any other direction, or only sideways (default uniform)",
     )
-    s.add_argument("--seed", type=_seed_arg, default=None, help="obstacle layout seed (default: the paper grid's)")
+    s.add_argument(
+        "--seed", type=_seed_arg, default=None, help="obstacle layout seed (default: the paper grid's, else 0)"
+    )
     s.add_argument("--method", choices=("newton", "pi", "vi", "dcp"), default="newton", help="solver (default newton)")
-    s.add_argument("--plot", default=None, help="write the map and policy to this PNG (and PDF)")
+    s.add_argument("--plot", default=None, help="also write the map and policy to this PNG and a PDF (default: none)")
+    _common(s)
     s.set_defaults(func=_solve)
 
     f = sub.add_parser("figures", help="regenerate every figure")
-    f.add_argument("--out", default="figures", help="output folder (default: figures)")
+    _output_options(f, "figures")
     f.add_argument("--runs", type=_positive_int, default=2000, help="Monte Carlo runs per Table 1 row (default 2000)")
-    f.add_argument("--quick", action="store_true", help="fewer slips in the sensitivity figure")
+    f.add_argument("--quick", action="store_true", help="three slips in the sensitivity figure (default: five)")
     f.set_defaults(func=_figures)
 
     d = sub.add_parser("demo", help="the one-state counterexample to Proposition 2")
@@ -251,7 +381,9 @@ def main(argv: list[str] | None = None) -> int:
 
     matplotlib.use("Agg")  # the command line renders off-screen
     parser = build_parser()
-    args = parser.parse_args(_join_negative_grid(sys.argv[1:] if argv is None else list(argv)))
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = parser.parse_args(_join_negative_grid(argv))
+    args.command_line = ["ssprisk", *argv]
     try:
         return int(args.func(args) or 0)
     except _UsageError as exc:

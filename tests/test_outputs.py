@@ -4,14 +4,18 @@ import matplotlib
 
 matplotlib.use("Agg")
 
+import hashlib
+
 import matplotlib.figure
 import matplotlib.pyplot as plt
+import numpy
 import pandas
 import pytest
 
+import ssprisk
 from ssprisk import figures
 from ssprisk.cli import main
-from ssprisk.outputs import atomic_path, write_text
+from ssprisk.outputs import atomic_path, read_manifest, staged_folder, verify_manifest, write_manifest, write_text
 
 
 def hidden(folder):
@@ -74,8 +78,8 @@ def test_figures_save_interrupted_in_the_pdf_keeps_both_previous_files(tmp_path,
 
 
 def test_reproduce_interrupted_while_drawing_keeps_the_earlier_run(tmp_path, monkeypatch, capsys):
-    """A run stopped in its third figure: every final name holds the earlier run's file or a
-    complete new one, never a partial file, and no temporary file is left behind."""
+    """A run stopped in its third figure: the outputs are staged, so every file of the earlier
+    run is exactly as it was, nothing new appears, and no staging folder or temporary file is left."""
     earlier = {"table1.csv": b"earlier table\n", "bounds.png": b"earlier png", "bounds.pdf": b"earlier pdf"}
     for name, content in earlier.items():
         (tmp_path / name).write_bytes(content)
@@ -91,10 +95,39 @@ def test_reproduce_interrupted_while_drawing_keeps_the_earlier_run(tmp_path, mon
 
     monkeypatch.setattr(matplotlib.figure.Figure, "savefig", interrupted)
     assert main(["reproduce", "--quick", "--runs", "100", "--out", str(tmp_path)]) == 130
-    assert "interrupted" in capsys.readouterr().err and hidden(tmp_path) == []
-    assert (tmp_path / "table1.csv").read_bytes() != earlier["table1.csv"]  # written before the interrupt
-    assert "J_paper" in pandas.read_csv(tmp_path / "table1.csv").columns
-    assert (tmp_path / "bounds.png").read_bytes() == earlier["bounds.png"]  # not reached: intact
-    for png in tmp_path.glob("*.png"):
-        data = png.read_bytes()
-        assert data == earlier.get(png.name) or data.endswith(b"IEND\xaeB`\x82"), png.name  # complete
+    assert len(calls) == 5 and "interrupted" in capsys.readouterr().err
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == earlier
+
+
+def test_a_staged_folder_moves_its_files_only_when_the_block_succeeds(tmp_path):
+    (tmp_path / "a.csv").write_text("old a")
+    with pytest.raises(KeyboardInterrupt), staged_folder(tmp_path) as stage:
+        (stage / "a.csv").write_text("new a")
+        (stage / "b.csv").write_text("new b")
+        raise KeyboardInterrupt
+    assert {p.name: p.read_text() for p in tmp_path.iterdir()} == {"a.csv": "old a"}
+    with staged_folder(tmp_path) as stage:
+        (stage / "a.csv").write_text("new a")
+        (stage / "sub").mkdir()
+        (stage / "sub" / "b.csv").write_text("new b")
+    assert (tmp_path / "a.csv").read_text() == "new a" and (tmp_path / "sub" / "b.csv").read_text() == "new b"
+    assert hidden(tmp_path) == []
+
+
+def test_the_manifest_lists_checksums_and_detects_a_changed_or_missing_file(tmp_path):
+    (tmp_path / "a.csv").write_bytes(b"x,y\n1,2\n")
+    (tmp_path / "b.png").write_bytes(b"\x89PNG")
+    write_manifest(tmp_path, ["a.csv", "b.png"], command=["ssprisk", "x"], seeds={"mc": 3}, timings={"total": 1.5})
+    doc = read_manifest(tmp_path)
+    assert doc["files"]["a.csv"] == {"bytes": 8, "sha256": hashlib.sha256(b"x,y\n1,2\n").hexdigest()}
+    assert doc["command"] == ["ssprisk", "x"] and doc["seeds"] == {"mc": 3} and doc["timings_s"] == {"total": 1.5}
+    assert doc["versions"]["ssprisk"] == ssprisk.__version__ and doc["versions"]["numpy"] == numpy.__version__
+    assert verify_manifest(tmp_path) == []
+    (tmp_path / "a.csv").write_bytes(b"x,y\n1,3\n")
+    (tmp_path / "b.png").unlink()
+    assert verify_manifest(tmp_path) == ["a.csv", "b.png"]
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        write_manifest(tmp_path, ["b.png"])
+    assert read_manifest(tmp_path / "nowhere") is None
+    with pytest.raises(FileNotFoundError, match="no readable manifest"):
+        verify_manifest(tmp_path / "nowhere")
