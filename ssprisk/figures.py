@@ -35,6 +35,8 @@ __all__ = [
     "fig_bounds",
     "fig_failure_vs_value",
     "fig_sensitivity",
+    "cell_legend_handles",
+    "CELL_TYPES",
     "save",
     "main",
     "FIGURE_NAMES",
@@ -159,36 +161,73 @@ def render_policy(
     return text, ax
 
 
-def plot_policy(grid: RoverGrid, policy=None, *, ax=None, title: str | None = None):
-    """Draw the grid (obstacles blue, uncertain ones light blue, goal yellow) and the policy's arrows."""
+#: Names of the rover's cell types, in the order of :meth:`ssprisk.RoverGrid.as_array`.
+CELL_TYPES = ("free", "obstacle", "uncertain obstacle", "start", "goal")
+
+
+def cell_legend_handles() -> list[Patch]:
+    """Legend patches for the rover's cell types (the colours of :func:`plot_policy`)."""
+    return [Patch(facecolor=c, edgecolor="#999999", label=n) for c, n in zip(_CMAP.colors, CELL_TYPES, strict=True)]
+
+
+def plot_policy(grid: RoverGrid, policy=None, *, ax=None, title: str | None = None, legend: bool = True):
+    """Draw the grid (obstacles blue, uncertain ones light blue, start green, goal yellow) and the policy.
+
+    The policy is drawn as one arrow per non-goal cell. ``legend`` adds a legend of the cell
+    types to the right of the map (:func:`fig_policies` draws one for all panels instead).
+    """
     if ax is None:
-        _, ax = plt.subplots(figsize=(0.35 * grid.N + 1, 0.35 * grid.M + 0.6))
+        _, ax = plt.subplots(figsize=(0.4 * grid.N + (2.4 if legend else 0.6), 0.4 * grid.M + 0.6))
     ax.imshow(grid.as_array(), origin="lower", cmap=_CMAP, vmin=0, vmax=4, interpolation="nearest")
     if policy is not None:
         r, c = grid.coords(np.arange(grid.n_states))
         pol = np.asarray(policy)
         free = ~grid.ssp.is_goal
         d = _DXY[pol[free]]
-        ax.quiver(c[free], r[free], d[:, 0], d[:, 1], angles="xy", scale_units="xy", scale=2.2, width=0.006)
+        # arrows in data units (0.6 of a cell), so they keep their size on wide maps
+        ax.quiver(c[free] - 0.3 * d[:, 0], r[free] - 0.3 * d[:, 1], d[:, 0], d[:, 1], angles="xy",
+                  scale_units="xy", scale=1 / 0.6, width=0.12, units="xy", headwidth=3.5, headlength=3.5,
+                  headaxislength=3, color="#222222")  # fmt: skip
     ax.set_xticks(np.arange(-0.5, grid.N, 1), minor=True)
     ax.set_yticks(np.arange(-0.5, grid.M, 1), minor=True)
     ax.grid(which="minor", color="#cccccc", lw=0.5)
     ax.tick_params(which="both", bottom=False, left=False, labelbottom=False, labelleft=False)
+    if legend:
+        ax.legend(handles=cell_legend_handles(), loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7,
+                  frameon=False)  # fmt: skip
     if title:
         ax.set_title(title, fontsize=9)
     return ax
 
 
 def fig_policies(M: int = 10, N: int = 10, *, risks=None, slip: float = 0.1):
-    """The rover map of Table 1 with the optimal policy of each risk measure."""
+    """The rover map of Table 1 with the optimal policy of each risk measure, and a cell-type legend.
+
+    Square maps sit in one row; wide maps (N >= 1.5 M, such as 10x20) in two columns, so
+    that each cell is about a third of an inch and its arrow legible.
+    """
     risks = PAPER_RISKS if risks is None else risks
     grid = paper_grid(M, N, slip=slip)
-    fig, axes = plt.subplots(1, len(risks), figsize=(2.6 * len(risks) * max(1, N / M) ** 0.5, 2.8))
-    for ax, risk in zip(np.atleast_1d(axes), risks, strict=True):
+    wide = N >= 1.5 * M
+    ncols = 2 if wide else len(risks)
+    nrows = -(-len(risks) // ncols)
+    cell = 0.32 if wide else 0.3
+    extra = 0.4 if nrows * ncols == len(risks) else 0.0  # room for a legend below the panels
+    fig, axes = plt.subplots(nrows, ncols, figsize=(ncols * (cell * N + 0.3), nrows * (cell * M + 0.5) + 0.4 + extra),
+                             squeeze=False)  # fmt: skip
+    flat = axes.ravel()
+    for ax, risk in zip(flat, risks, strict=False):
         sol = solve(grid.ssp, risk, on_failure="return")
-        plot_policy(grid, sol.policy, ax=ax, title=f"{risk.name}: J*(s0) = {sol.value_at():.4g}")
-    fig.suptitle(f"{M}x{N} rover grid, slip {slip:g} (uniform wind model)", fontsize=10)
-    fig.tight_layout()
+        plot_policy(grid, sol.policy, ax=ax, title=f"{risk.name}: J*(s0) = {sol.value_at():.4g}", legend=False)
+    for ax in flat[len(risks) :]:
+        ax.axis("off")
+    fig.suptitle(f"{M}x{N} rover grid, slip {slip:g} (uniform wind model): the optimal policies", fontsize=10)
+    if len(flat) > len(risks):  # a free panel holds the legend
+        flat[-1].legend(handles=cell_legend_handles(), loc="center", fontsize=9, frameon=False, title="cell types")
+        fig.tight_layout()
+    else:
+        fig.legend(handles=cell_legend_handles(), loc="lower center", ncol=5, fontsize=8, frameon=False)
+        fig.tight_layout(rect=(0, 0.35 / fig.get_figheight(), 1, 1))
     return fig
 
 
@@ -237,40 +276,68 @@ def fig_convergence(*, seed: int = 0, n_states: int = 60):
 
 
 def fig_bounds(*, p_loop: float = 0.5):
-    """Proposition 2's bound and the robust bound against the exact CVaR and EVaR values (one-state SSP)."""
+    """Proposition 2's bound and the robust bound against the exact CVaR and EVaR values (one-state SSP).
+
+    On this SSP the robust bound is tight (it equals J*), so the exact values are lines and
+    the bounds open markers on them; Proposition 2's constant bound lies below both.
+    """
     ssp = one_state_example(p_loop=p_loop)
     nominal = proposition2_bound(ssp).bound
     eps = np.linspace(p_loop + 0.02, 1.0, 60)
-    fig, ax = plt.subplots(figsize=(5.5, 3.4))
+    fig, ax = plt.subplots(figsize=(6.0, 3.8))
     for cls, color in ((CVaR, "C0"), (EVaR, "C1")):
         exact = [solve(ssp, cls(e)).value_at() for e in eps]
         robust = [robust_certificate(ssp, cls(e)).bound for e in eps]
-        ax.semilogy(eps, exact, color=color, label=f"{cls.__name__} exact J*")
-        ax.semilogy(eps, robust, color=color, ls=":", lw=2.5, label=f"{cls.__name__} robust bound")
-    ax.axhline(nominal, color="k", ls="--", label="Proposition 2 bound")
-    ax.axvline(p_loop, color="r", lw=0.8)
-    ax.text(p_loop + 0.005, nominal * 3, "J* = +inf for eps <= 0.5", color="r", fontsize=8)
+        ax.semilogy(eps, exact, color=color, lw=1.6, label=f"{cls.__name__}: exact J*")
+        ax.semilogy(eps[::4], robust[::4], "o", mfc="none", mec=color, ms=5,
+                    label=f"{cls.__name__}: robust bound (= J* here)")  # fmt: skip
+    ax.axhline(nominal, color="k", ls="--", lw=1.2, label=f"Proposition 2 bound ({nominal:g})")
+    ax.axvspan(0.45, p_loop, color="#f4c7c3", lw=0)
+    ax.axvline(p_loop, color="#c0392b", lw=1.0, ls="-.")
+    ax.text(0.475, nominal * 4, "J* = +inf for eps <= 0.5", color="#c0392b", fontsize=8, rotation=90, ha="center",
+            va="bottom")  # fmt: skip
+    ax.set_xlim(0.45, 1.01)
     ax.set_xlabel("confidence level eps")
     ax.set_ylabel("J*(s0)")
     ax.set_title(f"One-state SSP: self-loop {p_loop:g}, cost 1", fontsize=10)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="upper right")
     fig.tight_layout()
     return fig
 
 
+_RISK_MARKERS = ("o", "s", "^", "D", "*", "v", "P", "X")
+
+
 def fig_failure_vs_value(table):
-    """Exact failure rate against J*(s0), ours (dots) and the paper's (crosses)."""
-    fig, ax = plt.subplots(figsize=(5.5, 3.6))
-    for i, (grid, g) in enumerate(table.groupby("grid", sort=False)):
-        ax.scatter(g.J, g.fr_exact, color=f"C{i}", label=f"{grid} ours")
-        ax.scatter(g.J_paper, g.fr_paper, color=f"C{i}", marker="x", label=f"{grid} paper")
-        for _, r in g.iterrows():
-            ax.annotate(r.risk, (r.J, r.fr_exact), fontsize=6, xytext=(3, 2), textcoords="offset points")
-    ax.set_xscale("log")
-    ax.set_xlabel("J*(s0)")
-    ax.set_ylabel("failure rate")
-    ax.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
+    """Exact failure rate against J*(s0) per grid, ours next to the paper's.
+
+    One marker shape per risk measure (named in the legend, so no label can overlap):
+    filled for ours (the exact Rao-Blackwellized rate), hollow for the paper's, and a dotted
+    line from the paper's point to ours for the same measure.
+    """
+    grids = list(dict.fromkeys(table.grid))
+    risks = list(dict.fromkeys(table.risk))
+    marker = {r: _RISK_MARKERS[i % len(_RISK_MARKERS)] for i, r in enumerate(risks)}
+    fig, axes = plt.subplots(1, len(grids), figsize=(3.6 * len(grids) + 1.6, 3.4), sharey=True, squeeze=False)
+    for ax, grid in zip(axes[0], grids, strict=True):
+        for r in table[table.grid == grid].itertuples():
+            m, color = marker[r.risk], f"C{risks.index(r.risk)}"
+            ax.plot([r.J_paper, r.J], [r.fr_paper, r.fr_exact], ":", color=color, lw=0.8)
+            ax.scatter(r.J, r.fr_exact, marker=m, color=color, s=40, zorder=3)
+            ax.scatter(r.J_paper, r.fr_paper, marker=m, facecolors="none", edgecolors=color, s=40, zorder=3)
+        ax.set_xscale("log")
+        ax.set_title(f"{grid} grid", fontsize=9)
+        ax.set_xlabel("J*(s0)")
+        ax.set_ylim(-0.05, 1.08)
+        ax.grid(alpha=0.3)
+    axes[0, 0].set_ylabel("failure rate")
+    handles = [plt.Line2D([], [], ls="", marker=marker[r], color=f"C{i}", label=r) for i, r in enumerate(risks)]
+    handles += [
+        plt.Line2D([], [], ls="", marker="o", color="#555555", label="filled: ours (exact)"),
+        plt.Line2D([], [], ls="", marker="o", mfc="none", color="#555555", label="hollow: paper"),
+    ]
+    fig.legend(handles=handles, loc="center right", fontsize=7, frameon=False)
+    fig.tight_layout(rect=(0, 0, 1 - 1.5 / fig.get_figwidth(), 1))
     return fig
 
 
@@ -294,17 +361,19 @@ def fig_sensitivity(sens):
     return fig
 
 
-def main(out: Path | str = "figures", *, table=None, sens=None, runs: int = 2000, quick: bool = False) -> list[Path]:
+def main(
+    out: Path | str = "figures", *, table=None, sens=None, runs: int = 2000, quick: bool = False, progress=None
+) -> list[Path]:
     """Regenerate every figure into ``out``; returns the written paths.
 
     ``table`` and ``sens`` (from :func:`ssprisk.table1` and :func:`ssprisk.sensitivity`) are
-    computed when not given, with ``runs`` Monte Carlo runs.
+    computed when not given, with ``runs`` Monte Carlo runs (``progress``: their bars).
     """
     if table is None:
-        table = table1(runs=runs, include_dcp=False)
+        table = table1(runs=runs, include_dcp=False, progress=progress)
     if sens is None:
         slips = QUICK_SLIPS if quick else SLIPS
-        sens = sensitivity(slips=slips, runs=max(200, runs // 4))
+        sens = sensitivity(slips=slips, runs=max(200, runs // 4), progress=progress)
     paths = save(fig_worst_case(), out, "worst_case")
     paths += save(fig_policies(10, 10), out, "policies_10x10")
     paths += save(fig_policies(10, 20), out, "policies_10x20")

@@ -94,8 +94,12 @@ def test_figure_files_are_deterministic(tmp_path):
 def test_committed_figures_are_the_full_set():
     from pathlib import Path
 
+    from ssprisk.outputs import MANIFEST, verify_manifest
+
     fig_dir = Path(__file__).resolve().parents[1] / "figures"
-    assert {p.name for p in fig_dir.iterdir()} == {f"{n}.{e}" for n in figures.FIGURE_NAMES for e in ("png", "pdf")}
+    expected = {f"{n}.{e}" for n in figures.FIGURE_NAMES for e in ("png", "pdf")}
+    assert {p.name for p in fig_dir.iterdir()} == expected | {MANIFEST}
+    assert verify_manifest(fig_dir) == []  # the committed files are one complete `ssprisk figures` run
 
 
 # ----------------------------------------------------------------------------- the notebooks' tables
