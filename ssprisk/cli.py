@@ -26,6 +26,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas
 
 from . import __version__
@@ -192,7 +193,7 @@ def _solve(args) -> int:
     )
     verdict = "finite" if cert.finite else f"INFINITE values at {cert.offending_states.size} state(s)"
     print(f"robust certificate: {verdict}")
-    print(grid.render(sol.policy, legend=True))
+    print(grid.render(sol.policy, legend=True, infinite=~np.isfinite(sol.J)))
     if args.plot:
         from .figures import plot_policy, save  # matplotlib only when drawing
 

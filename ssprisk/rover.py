@@ -313,12 +313,14 @@ class RoverGrid:
         """One realized map: a boolean obstacle mask of shape (S,). See :meth:`sample_maps`."""
         return self.sample_maps(1, rng)[0]
 
-    def render(self, policy=None, *, legend: bool = False) -> str:
+    def render(self, policy=None, *, legend: bool = False, infinite=None) -> str:
         """A text picture of the grid, top row first, three characters per cell.
 
         ``#`` obstacle, ``?`` uncertain obstacle, ``G`` goal, ``.`` a free cell (or the
-        policy's arrow there); the start is bracketed, ``[S]`` or ``[→]``. With ``legend`` a
-        last line says so.
+        policy's arrow there); the start is bracketed, ``[S]`` or ``[→]``. ``infinite`` (a
+        boolean mask of shape (S,), e.g. ``~numpy.isfinite(sol.J)``) shows ``∞`` instead of
+        an arrow where the value is infinite: there every policy is as bad, so an arrow would
+        mean nothing. With ``legend`` a last line names the symbols.
 
         >>> print(RoverGrid(2, 3, obstacles=[(0, 1)]).render(legend=True))
          .  .  G
@@ -326,6 +328,9 @@ class RoverGrid:
         legend: # obstacle, ? uncertain obstacle, G goal, [ ] the start
         """
         a = self.as_array()
+        inf = np.zeros(self.n_states, bool) if infinite is None else np.asarray(infinite, bool).reshape(-1)
+        if inf.shape != (self.n_states,):
+            raise ValueError(f"infinite must be a boolean mask of shape ({self.n_states},), got {np.shape(infinite)}")
         lines = []
         for r in range(self.M - 1, -1, -1):
             row = []
@@ -334,6 +339,8 @@ class RoverGrid:
                 t = a[r, c]
                 if t == 4:
                     ch = "G"
+                elif inf[s] and t in (0, 3):
+                    ch = "∞"
                 elif policy is not None and t in (0, 3):
                     ch = ARROWS[int(policy[s])]
                 else:
@@ -342,7 +349,8 @@ class RoverGrid:
             lines.append("".join(row).rstrip())
         if legend:
             arrows = ", arrows the policy" if policy is not None else ""
-            lines.append(f"legend: # obstacle, ? uncertain obstacle, G goal, [ ] the start{arrows}")
+            infs = ", ∞ an infinite value" if inf.any() else ""
+            lines.append(f"legend: # obstacle, ? uncertain obstacle, G goal, [ ] the start{arrows}{infs}")
         return "\n".join(lines)
 
     def __repr__(self) -> str:

@@ -92,6 +92,8 @@ def test_an_ill_posed_solve_exits_1_and_says_why(capsys):
     assert main(["solve", "--grid", "10x10", "--risk", "cvar:0.05", "--slip", "0.3"]) == 1
     out = capsys.readouterr().out
     assert "J*(s0) = inf (status ill_posed" in out and "INFINITE values" in out
+    grid = out.split("robust certificate:")[1].splitlines()[1:11]
+    assert "[∞]" in grid[-1] and "→" not in "".join(grid[1:]) and "∞ an infinite value" in out
 
 
 def test_an_unconverged_solve_exits_1_and_prints_no_value_as_the_answer(capsys, monkeypatch):
