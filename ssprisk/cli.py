@@ -3,6 +3,7 @@
 ``ssprisk reproduce``  Table 1 (ours next to the paper's), the paper's claims checked, and all figures.
 ``ssprisk solve``      one rover grid under one risk measure, with the policy drawn as arrows.
 ``ssprisk figures``    regenerate the figures.
+``ssprisk sweep``      many solves from a TOML config, on a local pool or a Dask cluster; resumable.
 ``ssprisk demo``       the one-state counterexample to Proposition 2.
 
 Every expected failure is one line on stderr with an exit status: 2 for bad arguments,
@@ -24,6 +25,7 @@ import os
 import re
 import sys
 import time
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -43,11 +45,12 @@ from .experiments import (
     table1,
     table1_markdown,
 )
-from .outputs import MANIFEST, read_manifest, staged_folder, write_manifest
+from .outputs import MANIFEST, atomic_path, read_manifest, staged_folder, write_manifest
 from .risk import CVaR, EVaR, Expectation, parse_risk
 from .rover import PAPER_SEEDS, PAPER_SIZES, PAPER_UNCERTAIN, RoverGrid
 from .simulate import memory_estimate
 from .status import ILL_POSED
+from .sweep import expand, sweep
 from .wellposed import proposition2_bound, robust_certificate
 
 __all__ = ["main", "build_parser"]
@@ -312,6 +315,61 @@ def _figures(args) -> int:
     return 0
 
 
+def _load_config(path: Path) -> tuple[list[dict], int]:
+    """The task specs and the seed of a sweep config (TOML); a bad file is a usage error."""
+    try:
+        with open(path, "rb") as fh:
+            doc = tomllib.load(fh)
+    except FileNotFoundError:
+        raise _UsageError(f"config {str(path)!r} does not exist") from None
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise _UsageError(f"config {str(path)!r} cannot be read: {exc}") from None
+    unknown = sorted(set(doc) - {"seed", "tasks"})
+    tasks = doc.get("tasks")
+    if unknown or tasks is None:
+        raise _UsageError(f"config {str(path)!r} needs a [tasks] table (or [[tasks]] tables) and may set seed; "
+                          f"unknown: {', '.join(unknown) or 'none'}")  # fmt: skip
+    specs = [tasks] if isinstance(tasks, dict) else list(tasks)
+    try:
+        expand(specs)  # every spec error before any computation
+    except (ValueError, TypeError) as exc:
+        raise _UsageError(f"config {str(path)!r}: {exc}") from None
+    return specs, doc.get("seed", 0)
+
+
+def _sweep(args) -> int:
+    config = Path(args.config)
+    specs, seed = _load_config(config)
+    out = _writable_folder(Path(args.out or f"{config.stem}-out"), "--out")
+    if args.workers is not None and args.scheduler:
+        raise _UsageError("--workers sets the local pool; a --scheduler's cluster has its own workers")
+    executor = None
+    if args.scheduler:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise _UsageError("--scheduler needs dask.distributed: pip install 'ssprisk[dask]'") from None
+        try:
+            executor = Client(args.scheduler, timeout=10)
+        except (OSError, TimeoutError) as exc:
+            raise _UsageError(f"cannot connect to the scheduler at {args.scheduler!r}: {exc}") from None
+    t0 = time.perf_counter()
+    try:
+        df = sweep(specs, out=out, executor=executor, workers=args.workers, seed=seed, resume=not args.force,
+                   progress=args.progress)  # fmt: skip
+    finally:
+        if executor is not None:
+            executor.close()
+    with atomic_path(out / "results.csv") as tmp:
+        df.to_csv(tmp, index=False)
+    counts = ", ".join(f"{n} {k}" for k, n in df.status.value_counts().items())
+    print(f"{len(df)} task(s) ({counts}): {df.attrs['computed']} computed now, {df.attrs['reused']} from {out}")
+    if (df.status == "error").any():
+        print(f"failed tasks are records with their error: see the error column of {out / 'results.csv'}")
+    print(f"wrote {out / 'results.parquet'} and {out / 'results.csv'} in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--progress",
@@ -370,6 +428,17 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--runs", type=_positive_int, default=2000, help="Monte Carlo runs per Table 1 row (default 2000)")
     f.add_argument("--quick", action="store_true", help="three slips in the sensitivity figure (default: five)")
     f.set_defaults(func=_figures)
+
+    w = sub.add_parser("sweep", help="run a sweep of solves from a TOML config (resumable)")
+    w.add_argument("config", help="the sweep's TOML file: a [tasks] table of parameter lists, optional seed")
+    w.add_argument("--out", default=None, help="results folder (default: CONFIG's name + '-out')")
+    w.add_argument("--workers", type=_positive_int, default=None, help="local worker processes (default: all cores)")
+    w.add_argument("--scheduler", default=None, help="a Dask scheduler's address, e.g. tcp://host:8786 (default: none)")
+    mode = w.add_mutually_exclusive_group()
+    mode.add_argument("--resume", action="store_true", default=True, help="skip tasks already stored (default)")
+    mode.add_argument("--force", action="store_true", help="recompute every task (default: resume)")
+    _common(w)
+    w.set_defaults(func=_sweep)
 
     d = sub.add_parser("demo", help="the one-state counterexample to Proposition 2")
     d.set_defaults(func=_demo)

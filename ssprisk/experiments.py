@@ -24,9 +24,10 @@ from .examples import one_state_example
 from .mdp import SSP
 from .progress import bar
 from .risk import CVaR, EVaR, Expectation, RiskMeasure
-from .rover import PAPER_SIZES, RoverGrid, paper_grid
+from .rover import PAPER_SEEDS, PAPER_SIZES, PAPER_UNCERTAIN, RoverGrid, paper_grid
 from .simulate import simulate
 from .solvers import brute_force, value_iteration
+from .sweep import sweep
 from .wellposed import check_assumption1, proposition2_bound, robust_certificate
 
 __all__ = [
@@ -207,11 +208,18 @@ def sensitivity(
     slip_model: str = "uniform",
     runs: int = 2000,
     seed: int = SENSITIVITY_SEED,
+    executor="serial",
+    out=None,
     progress: bool | None = None,
 ) -> pd.DataFrame:
     """:math:`J^*(s_0)` and the failure rate as functions of the unknown slip probability.
 
-    ``progress`` shows a bar over the rows (None: only on a terminal).
+    A :func:`ssprisk.sweep.sweep` over the paper's maps (their layout seeds and uncertain
+    obstacles), ``slips`` and ``risks``, with ``runs`` Monte Carlo runs per row whose seeds
+    derive from ``seed`` and the row. ``executor`` and ``out`` are the sweep's (default:
+    serially in this process, nothing written; ``executor=None`` uses every core, ``out=``
+    makes it resumable); the values do not depend on them. ``progress`` shows a bar over the
+    rows (None: only on a terminal).
 
     Returns
     -------
@@ -221,34 +229,24 @@ def sensitivity(
         ``rel_accuracy`` is its certified relative error (``Solution.stats.error_bound``):
         values near 1e17, as for EVaR_0.3 at slip 0.2, carry no certified digit (``inf``).
     """
-    ref = paper_table()
-    rows = []
-    pbar = bar(total=len(sizes) * len(slips) * len(risks), desc="sensitivity", unit="row", progress=progress)
+    specs = [
+        {"grid": f"{M}x{N}", "map_seed": PAPER_SEEDS[(M, N)], "n_uncertain": PAPER_UNCERTAIN[(M, N)],
+         "slip": [float(x) for x in slips], "slip_model": slip_model, "risk": [r.name for r in risks], "runs": runs}
+        for M, N in sizes
+    ]  # fmt: skip
     for M, N in sizes:
-        for slip in slips:
-            grid = paper_grid(M, N, slip=slip, slip_model=slip_model)
-            for k, risk in enumerate(risks):
-                pbar.update()
-                sol = solve(grid.ssp, risk, on_failure="return")
-                pol = np.where(sol.policy >= 0, sol.policy, 0)
-                mc = simulate(grid, pol, runs=runs, seed=seed + k, exact=True, progress=False)
-                p = ref[(ref.M == M) & (ref.N == N) & (ref.risk == risk.name)]
-                rows.append(
-                    {
-                        "grid": f"{M}x{N}",
-                        "risk": risk.name,
-                        "slip": slip,
-                        "J": sol.value_at(),
-                        "finite": bool(np.isfinite(sol.value_at())),
-                        # the certified relative error (inf: no correct digit certified)
-                        "rel_accuracy": sol.stats.error_bound,
-                        "fr_exact": mc.exact_failure,
-                        "J_paper": float(p.J_paper.iloc[0]) if len(p) else np.nan,
-                        "fr_paper": float(p.failure_rate_paper.iloc[0]) if len(p) else np.nan,
-                    }
-                )
-    pbar.close()
-    return pd.DataFrame(rows)
+        paper_grid(M, N)  # a size that is not in Table 1 is an error here, as in table1
+    rec = sweep(specs, executor=executor, out=out, seed=seed, progress=progress)
+    failed = rec[rec.status == "error"]
+    if len(failed):
+        raise SolverError(f"sensitivity: {len(failed)} row(s) failed, the first with {failed.error.iloc[0]}")
+    ref = paper_table().assign(grid=lambda t: t.M.astype(str) + "x" + t.N.astype(str))
+    ref = ref.rename(columns={"failure_rate_paper": "fr_paper"})[["grid", "risk", "J_paper", "fr_paper"]]
+    df = rec.assign(finite=np.isfinite(rec.J), rel_accuracy=rec.error_bound)
+    df = df[["grid", "risk", "slip", "J", "finite", "rel_accuracy", "fr_exact"]].merge(
+        ref, on=["grid", "risk"], how="left"
+    )
+    return df
 
 
 def _fmt(x, digits=4) -> str:

@@ -151,7 +151,8 @@ def test_every_option_has_help_with_its_default_and_version_prints():
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     for name, p in sub.choices.items():
         for action in p._actions:
-            if isinstance(action, argparse._HelpAction):
+            if isinstance(action, argparse._HelpAction) or not action.option_strings:
+                assert not action.option_strings or action.help  # positionals: help, no default
                 continue
             assert action.help and "default" in action.help, (name, action.dest)
     res = run("--version")

@@ -438,3 +438,8 @@ def test_infinite_value_on_a_zero_probability_atom_does_not_matter():
 def test_complex_values_are_rejected():
     with pytest.raises(ValueError, match="real numbers"):
         CVaR(0.3).value(np.array([1.0, 2.0]) + 1j, [0.5, 0.5])
+
+
+@pytest.mark.parametrize("risk", [Expectation(), CVaR(0.3), EVaR(0.7), WorstCase(), MeanSemideviation(0.5)])
+def test_parse_risk_reads_back_every_display_name(risk):
+    assert parse_risk(risk.name) == risk and parse_risk(risk.name.upper()) == risk

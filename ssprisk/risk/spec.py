@@ -15,7 +15,9 @@ def parse_risk(spec: str | RiskMeasure) -> RiskMeasure:
     """Build a risk measure from a short spec such as ``"cvar:0.3"``.
 
     Accepted: ``"e"``/``"expectation"``/``"mean"``, ``"cvar:EPS"``, ``"evar:EPS"``,
-    ``"max"``/``"worst"``, ``"msd:KAPPA"``. A :class:`RiskMeasure` is returned unchanged.
+    ``"max"``/``"worst"``, ``"msd:KAPPA"``, case-insensitive; the measures' display names
+    (``"E"``, ``"CVaR_0.3"``, ...: ``RiskMeasure.name``) too, so ``parse_risk(r.name) == r``.
+    A :class:`RiskMeasure` is returned unchanged.
 
     Raises
     ------
@@ -27,6 +29,8 @@ def parse_risk(spec: str | RiskMeasure) -> RiskMeasure:
     if not isinstance(spec, str):
         raise ValueError(f"risk spec must be a string like 'cvar:0.3', got {spec!r}")
     name, _, arg = spec.strip().lower().partition(":")
+    if not arg and "_" in name:  # a display name such as "CVaR_0.3"
+        name, _, arg = name.partition("_")
     simple = {"e": Expectation, "expectation": Expectation, "mean": Expectation, "max": WorstCase, "worst": WorstCase}
     param = {"cvar": CVaR, "evar": EVaR, "msd": MeanSemideviation}
     if name in simple:

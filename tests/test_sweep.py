@@ -1,0 +1,199 @@
+"""Sweeps (sweep.py): the same records on every executor, resumable after a kill, failures as records."""
+
+import concurrent.futures as cf
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from ssprisk.api import solve
+from ssprisk.cli import main
+from ssprisk.examples import one_state_example
+from ssprisk.risk import CVaR
+from ssprisk.rover import RoverGrid
+from ssprisk.simulate import simulate
+from ssprisk.sweep import RECORD_FIELDS, expand, load_results, sweep, task_key
+
+SPEC = [
+    {"grid": "6x6", "map_seed": [0, 1, 2], "slip": [0.05, 0.1], "risk": ["e", "cvar:0.3", "evar:0.7"], "runs": 300},
+    {"grid": "4x5", "map_seed": 3, "n_uncertain": 2, "risk": "cvar:0.7", "runs": 200},
+]
+N_TASKS = 3 * 2 * 3 + 1
+
+
+def values(df):
+    return df.drop(columns="time_s")
+
+
+@pytest.fixture(scope="module")
+def serial():
+    return sweep(SPEC, executor="serial", seed=11)
+
+
+def test_records_have_the_documented_columns_and_match_direct_solves(serial):
+    assert len(serial) == N_TASKS and list(serial.columns[-len(RECORD_FIELDS) :]) == list(RECORD_FIELDS)
+    assert (serial.status == "optimal").all() and (serial.error == "").all()
+    row = serial.iloc[4]  # map_seed 0, slip 0.1, cvar:0.3
+    assert (row.map_seed, row.slip, row.risk) == (0, 0.1, "cvar:0.3")
+    grid = RoverGrid(6, 6, seed=0, slip=0.1)
+    assert row.J == solve(grid.ssp, CVaR(0.3)).value_at() and row.n_states == 36
+    # the failure rate is a Monte Carlo estimate of the policy's exact rate: within 5 standard errors
+    pol = solve(grid.ssp, CVaR(0.3)).policy
+    exact = simulate(grid, pol, runs=20_000, seed=0, progress=False).exact_failure
+    assert abs(row.fr_exact - exact) < 5 * np.sqrt(exact * (1 - exact) / 300) + 1e-12
+
+
+def test_a_user_model_against_its_closed_form_and_failures_are_records():
+    """one_state_example under CVaR_eps: J = 1/(1 - p/eps) for eps > p, infinite (ill_posed)
+    for eps <= p; p_loop = 1.5 raises inside the model, which becomes an error record."""
+    spec = {"model": one_state_example, "p_loop": [0.2, 0.5, 1.5], "risk": ["cvar:0.4", "cvar:0.8"]}
+    df = sweep(spec, executor="serial")
+    assert df.model.iloc[0] == "ssprisk.examples:one_state_example"
+    J = {(r.p_loop, r.risk): (r.J, r.status) for r in df.itertuples()}
+    assert J[(0.2, "cvar:0.4")][0] == pytest.approx(1 / (1 - 0.2 / 0.4), rel=1e-12)
+    assert J[(0.5, "cvar:0.8")][0] == pytest.approx(1 / (1 - 0.5 / 0.8), rel=1e-12)
+    assert J[(0.5, "cvar:0.4")] == (np.inf, "ill_posed")
+    bad = df[df.p_loop == 1.5]
+    assert (bad.status == "error").all() and bad.error.str.contains("ValueError: p_loop must lie in").all()
+    assert np.isnan(bad.J).all() and len(df) == 6  # the sweep went on
+
+
+def test_the_same_sweep_on_every_executor_gives_identical_records(serial):
+    pool = sweep(SPEC, workers=2, seed=11)
+    with cf.ThreadPoolExecutor(2) as ex:
+        threads = sweep(SPEC, executor=ex, seed=11)
+    pd.testing.assert_frame_equal(values(pool), values(serial), check_exact=True)
+    pd.testing.assert_frame_equal(values(threads), values(serial), check_exact=True)
+
+
+def test_a_dask_local_cluster_gives_identical_records(serial):
+    distributed = pytest.importorskip("distributed")
+    with (
+        distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster,
+        distributed.Client(cluster) as client,
+    ):
+        dask = sweep(SPEC, executor=client, seed=11)
+    pd.testing.assert_frame_equal(values(dask), values(serial), check_exact=True)
+
+
+def test_records_depend_on_the_task_not_on_the_spec_order_or_the_seed_only_through_the_key(serial):
+    reordered = sweep(list(reversed(SPEC)), executor="serial", seed=11)
+    a = values(serial).set_index("key").sort_index()
+    b = values(reordered).set_index("key").sort_index()
+    pd.testing.assert_frame_equal(a, b, check_exact=True)
+    other = sweep(SPEC, executor="serial", seed=12)
+    assert set(other.key).isdisjoint(serial.key)
+    assert (other.J == serial.J).all() and not (other.fr_exact == serial.fr_exact).all()  # new MC draws
+    params = expand(SPEC)[0]
+    assert task_key(params, 11) == serial.key.iloc[0] and task_key(params, 11) != task_key(params, 12)
+
+
+def test_a_killed_sweep_resumes_with_each_task_exactly_once(tmp_path, serial):
+    out = tmp_path / "sweep"
+    script = textwrap.dedent(
+        f"""
+        from ssprisk.sweep import sweep
+        from tests_spec import SPEC
+        sweep(SPEC, executor="serial", seed=11, out={str(out)!r}, flush_every=0.0)
+        """
+    )
+    (tmp_path / "tests_spec.py").write_text(f"SPEC = {SPEC!r}\n")
+    proc = subprocess.Popen([sys.executable, "-c", script], cwd=tmp_path)
+    deadline = time.monotonic() + 120
+    while len(list((out / "parts").glob("*.parquet"))) < 3 and time.monotonic() < deadline:
+        time.sleep(0.02)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    stored = load_results(out)
+    assert 3 <= len(stored) < N_TASKS, len(stored)  # killed part-way, the finished tasks kept
+    assert not (out / "results.parquet").exists() and not list((out / "parts").glob(".*"))
+    resumed = sweep(SPEC, executor="serial", seed=11, out=out)
+    assert resumed.attrs == {"reused": len(stored), "computed": N_TASKS - len(stored)}
+    assert resumed.key.is_unique and len(resumed) == N_TASKS
+    pd.testing.assert_frame_equal(values(resumed), values(serial), check_exact=True)
+    pd.testing.assert_frame_equal(pd.read_parquet(out / "results.parquet"), resumed, check_exact=True)
+    again = sweep(SPEC, executor="serial", seed=11, out=out)
+    assert again.attrs == {"reused": N_TASKS, "computed": 0}
+    forced = sweep(SPEC[1], executor="serial", seed=11, out=out, resume=False)
+    assert forced.attrs == {"reused": 0, "computed": 1}
+    assert load_results(out).set_index("key").loc[forced.key.iloc[0], "time_s"] == forced.time_s.iloc[0]
+
+
+@pytest.mark.parametrize(
+    "spec,kw,error,match",
+    [
+        ({"grid": "4x5"}, {}, ValueError, "needs 'risk'"),
+        ({"risk": "e"}, {}, ValueError, "needs 'grid'"),
+        ({"grid": "4x5", "risk": "e", "slpi": 0.1}, {}, ValueError, "unknown spec key.*'slpi'.*valid keys: grid"),
+        ({"grid": "4x5", "risk": "e", "slip": []}, {}, ValueError, "empty list"),
+        ({"grid": "4x5", "risk": "e", "slip": [np.array([1])]}, {}, TypeError, "must be a number"),
+        ({"model": lambda: None, "risk": "e"}, {}, TypeError, "module-level function"),
+        ({"model": "ssprisk.examples:nothing", "risk": "e"}, {}, ValueError, "cannot be imported"),
+        ([{"grid": "4x5", "risk": "e"}] * 2, {}, ValueError, "same task twice"),
+        ({"grid": "4x5", "risk": "e"}, {"workers": 2, "executor": "serial"}, ValueError, "local pool"),
+        ({"grid": "4x5", "risk": "e"}, {"executor": "threads"}, TypeError, "executor must be"),
+        ({"grid": "4x5", "risk": "e"}, {"seed": -1}, ValueError, "seed must be"),
+    ],
+)
+def test_bad_sweeps_are_clear_errors(spec, kw, error, match):
+    with pytest.raises(error, match=match):
+        sweep(spec, **kw)
+
+
+def test_a_bad_grid_or_risk_is_an_error_record_not_a_crash():
+    df = sweep([{"grid": "ten", "risk": "e"}, {"grid": "4x5", "risk": "cvar:7"}], executor="serial")
+    assert (df.status == "error").all()
+    assert "grid must look like" in df.error.iloc[0] and "eps must lie in" in df.error.iloc[1]
+
+
+def test_the_cli_runs_resumes_and_forces_a_config(tmp_path, capsys):
+    config = tmp_path / "s.toml"
+    config.write_text('seed = 3\n[tasks]\ngrid = "4x5"\nmap_seed = [0, 1]\nrisk = ["e", "cvar:0.3"]\nruns = 50\n')
+    out = tmp_path / "out"
+    assert main(["sweep", str(config), "--out", str(out), "--workers", "2"]) == 0
+    assert "4 task(s) (4 optimal): 4 computed now, 0 from" in capsys.readouterr().out
+    first = pd.read_csv(out / "results.csv")
+    assert main(["sweep", str(config), "--out", str(out)]) == 0
+    assert "0 computed now, 4 from" in capsys.readouterr().out
+    assert main(["sweep", str(config), "--out", str(out), "--force"]) == 0
+    assert "4 computed now, 0 from" in capsys.readouterr().out
+    pd.testing.assert_frame_equal(pd.read_csv(out / "results.csv").drop(columns="time_s"), first.drop(columns="time_s"))
+    expected = sweep(expand({"grid": "4x5", "map_seed": [0, 1], "risk": ["e", "cvar:0.3"], "runs": 50}), seed=3,
+                     executor="serial")  # fmt: skip
+    assert first.J.tolist() == expected.J.tolist() and first.fr_exact.tolist() == expected.fr_exact.tolist()
+
+
+@pytest.mark.parametrize(
+    "text,argv,match",
+    [
+        ("[tasks]\ngrid = '4x5'\n", [], "needs 'risk'"),
+        ("grid = '4x5'\n", [], "needs a \\[tasks\\] table"),
+        ("[tasks\n", [], "cannot be read"),
+        ("[tasks]\ngrid = '4x5'\nrisk = 'e'\n", ["--workers", "2", "--scheduler", "tcp://x:1"], "--workers sets"),
+        ("[tasks]\ngrid = '4x5'\nrisk = 'e'\n", ["--resume", "--force"], "not allowed with"),
+    ],
+)
+def test_bad_sweep_configs_are_usage_errors(text, argv, match, tmp_path, capsys):
+    config = tmp_path / "c.toml"
+    config.write_text(text)
+    try:
+        rc = main(["sweep", str(config), "--out", str(tmp_path / "o"), *argv])
+    except SystemExit as exc:  # argparse's own errors
+        rc = exc.code
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1
+    assert __import__("re").search(match, err), err
+
+
+def test_the_example_config_expands():
+    import tomllib
+    from pathlib import Path
+
+    doc = tomllib.loads((Path(__file__).resolve().parents[1] / "examples" / "sweep_random_maps.toml").read_text())
+    assert len(expand(doc["tasks"])) == 120 and doc["seed"] == 2021
