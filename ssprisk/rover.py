@@ -36,14 +36,14 @@ from __future__ import annotations
 import numpy as np
 
 from .graph import reachers
+from .gridworld import OBSTACLE_MODES, SLIP_MODELS, grid_model, step_targets
 from .mdp import SSP
 from .progress import ITERATION_MIN_STATES, bar, check_progress
 
 __all__ = ["RoverGrid", "paper_grid", "PAPER_SIZES", "PAPER_SEEDS", "PAPER_UNCERTAIN", "ACTIONS", "ARROWS"]
 
-#: Action names, in index order, and their (d_row, d_col).
+#: Action names, in index order (see ssprisk.gridworld for the moves).
 ACTIONS = ("E", "W", "N", "S")
-_MOVES = np.array([(0, 1), (0, -1), (1, 0), (-1, 0)])
 #: Arrows for printing a policy.
 ARROWS = ("→", "←", "↑", "↓")
 
@@ -121,6 +121,8 @@ class RoverGrid:
         obstacles=None,
         uncertain=None,
         displace_prob: float = 0.2,
+        obstacle_mode: str = "passable",
+        collision_cost: float | None = None,
         progress: bool | None = None,
     ):
         for name, v in (("M", M), ("N", N)):
@@ -130,8 +132,19 @@ class RoverGrid:
             raise ValueError(f"the grid needs at least two cells (a start and a goal), got {M}x{N}")
         if not (0.0 <= float(slip) < 1.0):
             raise ValueError(f"slip must lie in [0, 1), got {slip!r}")
-        if slip_model not in ("uniform", "lateral"):
-            raise ValueError(f"slip_model must be 'uniform' or 'lateral', got {slip_model!r}")
+        if slip_model not in SLIP_MODELS:
+            raise ValueError(f"slip_model must be one of {SLIP_MODELS}, got {slip_model!r}")
+        if obstacle_mode not in OBSTACLE_MODES:
+            raise ValueError(f"obstacle_mode must be one of {OBSTACLE_MODES}, got {obstacle_mode!r}")
+        if obstacle_mode != "passable":
+            if collision_cost is None or isinstance(collision_cost, bool) or not np.isfinite(collision_cost):
+                raise ValueError(f"obstacle_mode={obstacle_mode!r} needs a finite collision_cost (the cost C of a "
+                                 f"collision), got {collision_cost!r}")  # fmt: skip
+            if collision_cost < 0:
+                raise ValueError(f"collision_cost must be >= 0, got {collision_cost!r}")
+        elif collision_cost is not None:
+            raise ValueError("collision_cost applies to obstacle_mode 'crash', 'reset' or 'wall', not 'passable' "
+                             "(whose obstacle cost is costs[1])")  # fmt: skip
         if not (0.0 <= float(obstacle_fraction) < 1.0):
             raise ValueError(f"obstacle_fraction must lie in [0, 1), got {obstacle_fraction!r}")
         if not (0.0 <= float(displace_prob) <= 1.0):
@@ -142,6 +155,8 @@ class RoverGrid:
             raise ValueError(f"the goal must be cost-free (costs[2] = 0), got {c_goal}")
         self.M, self.N = int(M), int(N)
         self.slip, self.slip_model = float(slip), slip_model
+        self.obstacle_mode = obstacle_mode
+        self.collision_cost = None if collision_cost is None else float(collision_cost)
         self.costs = (c_free, c_obs, c_goal)
         self.seed = seed
         self.displace_prob = float(displace_prob)
@@ -222,39 +237,16 @@ class RoverGrid:
     # ---------------------------------------------------------------- construction
     def _step_targets(self) -> np.ndarray:
         """Deterministic target of each move, shape (S, 4): off-grid moves stay."""
-        r, c = self.coords(np.arange(self.n_states))
-        rr = r[:, None] + _MOVES[None, :, 0]
-        cc = c[:, None] + _MOVES[None, :, 1]
-        inside = (rr >= 0) & (rr < self.M) & (cc >= 0) & (cc < self.N)
-        return np.where(inside, rr * self.N + cc, np.arange(self.n_states)[:, None])
-
-    def _slip_matrix(self) -> np.ndarray:
-        """W[a, b]: probability that intended action a results in move b."""
-        W = np.zeros((4, 4))
-        for a in range(4):
-            if self.slip_model == "uniform":
-                W[a] = self.slip / 3.0
-            else:
-                perp = (2, 3) if a in (0, 1) else (0, 1)
-                W[a, list(perp)] = self.slip / 2.0
-            W[a, a] = 1.0 - self.slip
-        return W
+        return step_targets(self.M, self.N)
 
     def _build_ssp(self) -> SSP:
-        S = self.n_states
-        T = self._step_targets()  # (S, 4)
-        W = self._slip_matrix()  # (4, 4)
-        succ = np.broadcast_to(T[:, None, :], (S, 4, 4)).copy()
-        prob = np.broadcast_to(W[None, :, :], (S, 4, 4)).copy()
-        g = self.goal_state
-        succ[g] = g
-        prob[g] = 0.0
-        prob[g, :, 0] = 1.0
-        c_free, c_obs, _ = self.costs
-        cost = np.full(S, c_free)
-        cost[self.obstacles] = c_obs
-        cost[g] = 0.0
-        return SSP(succ, prob, cost, goal=g, start=self.start_state)
+        model = grid_model(
+            self.M, self.N, self.obstacle_mask(), slip=self.slip, slip_model=self.slip_model,
+            obstacle_mode=self.obstacle_mode, costs=self.costs[:2], collision_cost=self.collision_cost,
+            start=self.start_state, goal=self.goal_state,
+        )  # fmt: skip
+        self.bumps = model.bumps
+        return model.ssp
 
     def _free_path_exists(self, blocked: np.ndarray) -> bool:
         """Whether the start reaches the goal by moves that never enter a ``blocked`` cell."""
