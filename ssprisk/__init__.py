@@ -6,10 +6,10 @@ risk-averse Bellman solvers, a correct well-posedness certificate, the paper's
 difference-convex programs, and the rover experiment of its Table 1.
 
 The modules form layers, each importing only from the ones above it in this list:
-``errors``, ``status``, ``outputs`` → ``validation``, ``records`` → ``mdp`` → ``risk`` → ``linalg`` →
-``operators`` → ``graph`` → ``wellposed`` → ``solution`` → ``settings`` → ``evaluation`` →
-``certification`` → ``solvers`` → ``dcp`` → ``api`` → ``io``, ``rover``, ``simulate``, ``examples`` →
-``experiments`` → ``figures`` → ``cli``.
+``errors``, ``status``, ``outputs``, ``progress`` → ``validation``, ``records`` → ``mdp`` → ``risk`` →
+``linalg`` → ``operators`` → ``graph`` → ``wellposed`` → ``solution`` → ``settings`` → ``evaluation`` →
+``certification`` → ``solvers`` → ``dcp`` → ``api`` → ``io``, ``gridworld``, ``rover``, ``simulate``,
+``examples`` → ``sweep`` → ``experiments``, ``variants`` → ``figures`` → ``cli``.
 """
 
 from . import status
@@ -23,9 +23,19 @@ from .operators import bellman_operator, bellman_residual, greedy_policy, policy
 from .risk import CVaR, EVaR, Expectation, MeanSemideviation, RiskMeasure, WorstCase, coherence_check, parse_risk
 from .rover import RoverGrid, paper_grid
 from .settings import DCPSettings, EvaluateSettings, NewtonSettings, PISettings, VISettings
-from .simulate import MonteCarloResult, exact_failure_probability, simulate
+from .simulate import (
+    CollisionFloor,
+    MonteCarloResult,
+    WorstCaseChain,
+    collision_floor,
+    exact_failure_probability,
+    simulate,
+    worst_case_chain,
+)
 from .solution import Solution, SolverStats
 from .solvers import brute_force, newton, policy_iteration, value_iteration
+from .sweep import sweep
+from .variants import MODEL_VARIANTS, model_panel, random_map_study
 from .wellposed import (
     AssumptionCheck,
     Attractor,
@@ -83,6 +93,14 @@ __all__ = [
     "simulate",
     "exact_failure_probability",
     "MonteCarloResult",
+    "collision_floor",
+    "CollisionFloor",
+    "worst_case_chain",
+    "WorstCaseChain",
+    "sweep",
+    "model_panel",
+    "random_map_study",
+    "MODEL_VARIANTS",
     "solve_dcp",
     "build_dcp",
     "DCProgram",

@@ -51,6 +51,7 @@ from .rover import PAPER_SEEDS, PAPER_SIZES, PAPER_UNCERTAIN, RoverGrid
 from .simulate import memory_estimate
 from .status import ILL_POSED
 from .sweep import expand, sweep
+from .variants import model_panel
 from .wellposed import proposition2_bound, robust_certificate
 
 __all__ = ["main", "build_parser"]
@@ -234,6 +235,10 @@ def _reproduce_tables(args, stage: Path, runs: int, timings: dict):
     slips = QUICK_SLIPS if args.quick else SLIPS
     sens = sensitivity(slips=slips, runs=200 if args.quick else 2000, progress=args.progress)
     timings["sensitivity"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    panel = model_panel(progress=args.progress)
+    panel.to_csv(stage / "model_panel.csv", index=False)
+    timings["model_panel"] = time.perf_counter() - t0
     # the data files hold no timings, so two runs give byte-identical tables
     times = table[["grid", "risk", *(c for c in (*_TIME_COLUMNS, "time_paper_s") if c in table)]]
     data = table.drop(columns=[c for c in _TIME_COLUMNS if c in table])
@@ -260,7 +265,7 @@ def _reproduce_tables(args, stage: Path, runs: int, timings: dict):
         *(f"| {r.grid} | {r.claim} | {'yes' if r.holds else 'no'} | {r.detail} |" for r in claims.itertuples()),
     ]
     (stage / "table1.md").write_text("\n".join(md) + "\n", encoding="utf-8")
-    return table, sens, claims
+    return table, sens, claims, panel
 
 
 def _reproduce(args) -> int:
@@ -271,11 +276,11 @@ def _reproduce(args) -> int:
     t_start = time.perf_counter()
     timings: dict[str, float] = {}
     with staged_folder(out) as stage:  # an interrupt leaves the previous run as it was
-        table, sens, claims = _reproduce_tables(args, stage, runs, timings)
+        table, sens, claims, panel = _reproduce_tables(args, stage, runs, timings)
         from . import figures  # matplotlib only when drawing
 
         t0 = time.perf_counter()
-        n_fig = len(figures.main(stage, table=table, sens=sens, quick=args.quick))
+        n_fig = len(figures.main(stage, table=table, sens=sens, panel=panel, quick=args.quick))
         timings["figures"] = time.perf_counter() - t0
         names = _finish_stage(stage, out)
     timings["total"] = time.perf_counter() - t_start

@@ -24,6 +24,7 @@ from .outputs import atomic_path
 from .risk import CVaR, EVaR, Expectation
 from .rover import RoverGrid, paper_grid
 from .solvers import newton, policy_iteration, value_iteration
+from .variants import model_panel, stored_study
 from .wellposed import proposition2_bound, robust_certificate
 
 __all__ = [
@@ -50,6 +51,8 @@ FIGURE_NAMES = (
     "bounds",
     "failure_vs_value",
     "slip_sensitivity",
+    "model_panel",
+    "headroom",
 )
 # colours of: free, obstacle, uncertain obstacle, start, goal
 _CMAP = ListedColormap(["#ffffff", "#4a74c9", "#9ab7ee", "#b9e4b0", "#f5d34b"])
@@ -361,13 +364,68 @@ def fig_sensitivity(sens):
     return fig
 
 
+def fig_model_panel(panel):
+    """Failure rate (exact, nominal map) against the measure, one line per candidate model, per grid.
+
+    The dashed line of each colour is that model's collision floor: no policy goes below it,
+    so a model whose E point sits on its floor cannot show a falling failure rate.
+    """
+    grids = list(dict.fromkeys(panel.grid))
+    variants = list(dict.fromkeys(panel.variant))
+    risks = list(dict.fromkeys(panel.risk))
+    fig, axes = plt.subplots(1, len(grids), figsize=(3.7 * len(grids) + 2.2, 3.5), sharey=True, squeeze=False)
+    for ax, grid in zip(axes[0], grids, strict=True):
+        for i, v in enumerate(variants):
+            g = panel[(panel.grid == grid) & (panel.variant == v)].set_index("risk").loc[risks]
+            color = f"C{i % 10}"
+            ax.plot(range(len(risks)), g.fr, "o-", color=color, ms=3.5, lw=1.2, label=v)
+            ax.axhline(g.floor.iloc[0], color=color, ls="--", lw=0.7)
+        ax.set_xticks(range(len(risks)), risks, rotation=35, ha="right", fontsize=8)
+        ax.set_title(f"{grid} grid (dashed: floor)", fontsize=9)
+        ax.set_ylim(-0.03, 1.03)
+        ax.grid(alpha=0.3)
+    axes[0, 0].set_ylabel("exact failure rate (nominal map)")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="center right", fontsize=7, frameon=False)
+    fig.tight_layout(rect=(0, 0, 1 - 2.0 / fig.get_figwidth(), 1))
+    return fig
+
+
+def fig_headroom(study):
+    """Headroom (risk-neutral failure rate minus the floor) over random maps, per model and grid."""
+    grids = list(dict.fromkeys(study.grid))
+    variants = list(dict.fromkeys(study.variant))
+    fig, axes = plt.subplots(1, len(grids), figsize=(3.8 * len(grids), 3.8), sharey=True, squeeze=False)
+    for ax, grid in zip(axes[0], grids, strict=True):
+        data = [study[(study.grid == grid) & (study.variant == v)].headroom for v in variants]
+        ax.boxplot(data, orientation="horizontal", widths=0.6, flierprops={"markersize": 2})
+        ax.axvline(0.05, color="#c0392b", lw=0.8, ls="--")
+        ax.set_yticks(range(1, len(variants) + 1), variants, fontsize=7)
+        ax.set_xlabel("headroom (E's failure rate - floor)")
+        ax.set_title(f"{grid}: {study[study.grid == grid].map_seed.nunique()} random maps", fontsize=9)
+        ax.grid(alpha=0.3, axis="x")
+    axes[0, 0].invert_yaxis()
+    fig.suptitle("A 5-point fall needs at least 5 points of headroom (dashed)", fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
 def main(
-    out: Path | str = "figures", *, table=None, sens=None, runs: int = 2000, quick: bool = False, progress=None
+    out: Path | str = "figures",
+    *,
+    table=None,
+    sens=None,
+    panel=None,
+    runs: int = 2000,
+    quick: bool = False,
+    progress=None,
 ) -> list[Path]:
     """Regenerate every figure into ``out``; returns the written paths.
 
-    ``table`` and ``sens`` (from :func:`ssprisk.table1` and :func:`ssprisk.sensitivity`) are
-    computed when not given, with ``runs`` Monte Carlo runs (``progress``: their bars).
+    ``table``, ``sens`` and ``panel`` (from :func:`ssprisk.table1`,
+    :func:`ssprisk.sensitivity` and :func:`ssprisk.model_panel`) are computed when not given,
+    with ``runs`` Monte Carlo runs (``progress``: their bars); the headroom figure draws the
+    stored random-map study (:func:`ssprisk.variants.stored_study`).
     """
     if table is None:
         table = table1(runs=runs, include_dcp=False, progress=progress)
@@ -381,6 +439,9 @@ def main(
     paths += save(fig_bounds(), out, "bounds")
     paths += save(fig_failure_vs_value(table), out, "failure_vs_value")
     paths += save(fig_sensitivity(sens), out, "slip_sensitivity")
+    panel = model_panel(progress=progress) if panel is None else panel
+    paths += save(fig_model_panel(panel), out, "model_panel")
+    paths += save(fig_headroom(stored_study()), out, "headroom")
     return paths
 
 

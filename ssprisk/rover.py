@@ -19,6 +19,8 @@ the wind model of Chow et al. (2015), which the paper cites for the robustness t
   :math:`1 - \text{slip}` and each of the other three directions with :math:`\text{slip}/3`;
 * ``slip_model="lateral"``: the slip goes to the two perpendicular moves,
   :math:`\text{slip}/2` each;
+* ``"celltype"`` and ``"toward_obstacles"``, and the obstacle modes ``"crash"``, ``"reset"``
+  and ``"wall"``: further candidates for the missing figure, in :mod:`ssprisk.gridworld`;
 * a move off the grid keeps the rover in place;
 * the goal is absorbing.
 
@@ -67,8 +69,9 @@ class RoverGrid:
         Rows and columns (both >= 1, with at least two cells).
     slip : float, optional
         Probability that the intended move does not happen (default 0.1), in [0, 1).
-    slip_model : {"uniform", "lateral"}
-        Where the slipped mass goes (see the module docstring).
+    slip_model : {"uniform", "lateral", "celltype", "toward_obstacles"}
+        Where the slipped mass goes (see :mod:`ssprisk.gridworld`; default ``"uniform"``,
+        Table 1's model).
     obstacle_fraction : float, optional
         Obstacles are ``round(obstacle_fraction * M * N)`` cells (default 0.25).
     n_uncertain : int, optional
@@ -84,6 +87,10 @@ class RoverGrid:
         With ``obstacles``: which of them are uncertain.
     displace_prob : float, optional
         Probability that an uncertain obstacle moves in a realized map (default 0.2).
+    obstacle_mode : {"passable", "crash", "reset", "wall"}
+        What an obstacle does (see :mod:`ssprisk.gridworld`; default ``"passable"``, Table 1's).
+    collision_cost : float, optional
+        The cost :math:`C` of a collision in the modes other than ``"passable"`` (required there).
     progress : None, True or False, optional
         A bar over the construction's stages on grids of at least
         :data:`ssprisk.progress.ITERATION_MIN_STATES` cells (None: only on a terminal).
@@ -96,6 +103,9 @@ class RoverGrid:
         Obstacle states (sorted).
     uncertain : ndarray of int
         Uncertain obstacle states (a subset of ``obstacles``).
+    bumps : ndarray of bool, shape (S, A, K) of ``ssp.succ``, or None
+        ``obstacle_mode="wall"``: the outcomes that are blocked moves, which count as
+        collisions (:class:`ssprisk.gridworld.GridModel`); None otherwise.
 
     Examples
     --------
@@ -346,8 +356,13 @@ class RoverGrid:
         return "\n".join(lines)
 
     def __repr__(self) -> str:
+        mode = (
+            ""
+            if self.obstacle_mode == "passable"
+            else f", obstacle_mode={self.obstacle_mode!r}, C={self.collision_cost:g}"
+        )
         return (
-            f"RoverGrid({self.M}x{self.N}, slip={self.slip:g}, slip_model={self.slip_model!r}, "
+            f"RoverGrid({self.M}x{self.N}, slip={self.slip:g}, slip_model={self.slip_model!r}{mode}, "
             f"obstacles={len(self.obstacles)}, uncertain={len(self.uncertain)}, seed={self.seed})"
         )
 

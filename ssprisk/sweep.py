@@ -10,7 +10,8 @@ Keys of a spec
 Rover grids (:class:`ssprisk.RoverGrid`), unless ``model`` is given:
 ``grid`` (``"10x20"``), ``map_seed`` (the layout seed, default 0), ``slip`` (0.1),
 ``slip_model`` (``"uniform"``), ``obstacle_fraction`` (0.25), ``n_uncertain`` (0),
-``displace_prob`` (0.2).
+``displace_prob`` (0.2), ``obstacle_mode`` (``"passable"``), ``collision_cost`` (none; see
+:mod:`ssprisk.gridworld`).
 
 Your own model: ``model`` is a picklable callable (a module-level function, or its name
 ``"package.module:function"``, as in a TOML config) returning an :class:`~ssprisk.SSP` or a
@@ -20,7 +21,9 @@ a keyword argument (and may be a list to sweep over).
 Always: ``risk`` (a spec such as ``"cvar:0.3"``, see :func:`ssprisk.parse_risk`; required),
 ``method`` (``"newton"``), ``tol``, ``max_iter``, ``linear_solver`` (the solver's options,
 defaults as in :func:`ssprisk.solve`), ``runs`` (Monte Carlo runs of the optimal policy,
-default 0: none).
+default 0: none), ``floor`` and ``chain`` (rover grids: also compute the collision floor of
+the map, :func:`ssprisk.collision_floor`, and the worst-case chain's horizon and effective
+slip, :func:`ssprisk.simulate.worst_case_chain`; default False).
 
 Records
 -------
@@ -28,8 +31,10 @@ One row per task: ``key`` (below), the task's parameters, and ``J`` (:math:`J^*(
 when certified infinite), ``status`` (a :mod:`ssprisk.status` value, or ``"error"``),
 ``error_bound`` (the certified relative accuracy), ``n_iter``, ``n_states``, ``time_s``,
 ``fr`` and ``fr_exact`` (the Monte Carlo failure rate and, on rover grids, the exact
-Rao-Blackwellized one; NaN without runs) and ``error`` (empty, or the exception of a task
-that failed: a failing task is a record, never the end of the sweep).
+Rao-Blackwellized one over the sampled maps; NaN without runs), ``fr_nominal`` (rover
+grids: the policy's exact collision probability on the nominal map), ``floor``,
+``horizon`` and ``effective_slip`` (NaN unless asked for) and ``error`` (empty, or the
+exception of a task that failed: a failing task is a record, never the end of the sweep).
 
 Keys and seeds
 --------------
@@ -98,7 +103,7 @@ from .outputs import atomic_path
 from .progress import bar, check_progress
 from .risk import parse_risk
 from .rover import RoverGrid
-from .simulate import simulate
+from .simulate import collision_floor, exact_failure_probability, simulate, worst_case_chain
 
 __all__ = [
     "sweep",
@@ -122,12 +127,28 @@ ROVER_KEYS = {
     "obstacle_fraction": 0.25,
     "n_uncertain": 0,
     "displace_prob": 0.2,
+    "obstacle_mode": "passable",
+    "collision_cost": None,
 }
 #: Spec keys of every task: the risk measure, the solver's options, the Monte Carlo runs.
-TASK_KEYS = ("risk", "method", "tol", "max_iter", "linear_solver", "runs")
+TASK_KEYS = ("risk", "method", "tol", "max_iter", "linear_solver", "runs", "floor", "chain")
 _SOLVER_OPTIONS = ("tol", "max_iter", "linear_solver")
 #: The result fields of a record (after the key and the parameters).
-RECORD_FIELDS = ("J", "status", "error_bound", "n_iter", "n_states", "time_s", "fr", "fr_exact", "error")
+RECORD_FIELDS = (
+    "J",
+    "status",
+    "error_bound",
+    "n_iter",
+    "n_states",
+    "time_s",
+    "fr",
+    "fr_exact",
+    "fr_nominal",
+    "floor",
+    "horizon",
+    "effective_slip",
+    "error",
+)
 
 
 def _version() -> str:
@@ -248,8 +269,27 @@ def _build(params: dict, model):
             raise TypeError(f"model {params['model']} returned a {type(obj).__name__}, not an SSP or a RoverGrid")
         return obj
     M, N = _grid_size(params["grid"])
-    kw = {k: params[k] for k in ("slip", "slip_model", "obstacle_fraction", "n_uncertain", "displace_prob")}
+    kw = {k: params[k] for k in ROVER_KEYS if k not in ("grid", "map_seed") and k in params}
     return RoverGrid(M, N, seed=params["map_seed"], progress=False, **kw)
+
+
+def _analyses(obj, sol, params: dict, key: str, seed: int) -> dict:
+    """The optional parts of a record: Monte Carlo, nominal failure, floor, worst-case chain."""
+    out = {}
+    pol = np.where(sol.policy >= 0, sol.policy, 0)
+    runs = int(params.get("runs", 0) or 0)
+    if runs > 0:
+        rng = np.random.default_rng(np.random.SeedSequence([int(seed), *_seed_words(key)]))
+        mc = simulate(obj, pol, runs=runs, seed=rng, exact=isinstance(obj, RoverGrid), progress=False)
+        out.update(fr=float(mc.failure_rate), fr_exact=float(mc.exact_failure))
+    if isinstance(obj, RoverGrid):
+        out["fr_nominal"] = exact_failure_probability(obj, pol)
+        if params.get("floor"):
+            out["floor"] = collision_floor(obj).probability
+        if params.get("chain"):
+            chain = worst_case_chain(obj, parse_risk(params["risk"]), sol)
+            out.update(horizon=chain.horizon, effective_slip=chain.effective_slip)
+    return out
 
 
 def run_task(params: dict, key: str, seed: int, model: Callable | None = None) -> dict:
@@ -257,7 +297,8 @@ def run_task(params: dict, key: str, seed: int, model: Callable | None = None) -
     t0 = time.perf_counter()
     rec = {"key": key, **params}
     out = {"J": math.nan, "status": "error", "error_bound": math.nan, "n_iter": -1, "n_states": -1}
-    out.update(fr=math.nan, fr_exact=math.nan, error="")
+    out.update(fr=math.nan, fr_exact=math.nan, fr_nominal=math.nan, floor=math.nan, horizon=math.nan)
+    out.update(effective_slip=math.nan, error="")
     try:
         obj = _build(params, model)
         ssp = obj.ssp if isinstance(obj, RoverGrid) else obj
@@ -266,12 +307,8 @@ def run_task(params: dict, key: str, seed: int, model: Callable | None = None) -
                     progress=False, **opts)  # fmt: skip
         out.update(J=float(sol.value_at()), status=sol.status, n_iter=int(sol.n_iter), n_states=int(ssp.n_states))
         out["error_bound"] = float(sol.stats.error_bound) if sol.stats.error_bound is not None else math.nan
-        runs = int(params.get("runs", 0) or 0)
-        if runs > 0 and np.isfinite(sol.J[ssp.start]):
-            rng = np.random.default_rng(np.random.SeedSequence([int(seed), *_seed_words(key)]))
-            pol = np.where(sol.policy >= 0, sol.policy, 0)
-            mc = simulate(obj, pol, runs=runs, seed=rng, exact=isinstance(obj, RoverGrid), progress=False)
-            out.update(fr=float(mc.failure_rate), fr_exact=float(mc.exact_failure))
+        if np.isfinite(sol.J[ssp.start]):
+            out.update(_analyses(obj, sol, params, key, seed))
     except Exception as exc:  # a failing task is a record with its error, never the end of the sweep
         out.update(status="error", error=f"{type(exc).__name__}: {exc}"[:500])
     rec.update(out)

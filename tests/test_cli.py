@@ -56,7 +56,8 @@ def test_demo(capsys):
 
 def test_reproduce_quick_writes_outputs(tmp_path, capsys):
     assert main(["reproduce", "--quick", "--runs", "200", "--out", str(tmp_path)]) == 0
-    for name in ("table1.csv", "table1.md", "claims.csv", "sensitivity.csv", "policies_10x10.png", "bounds.pdf"):
+    for name in ("table1.csv", "table1.md", "claims.csv", "sensitivity.csv", "model_panel.csv", "policies_10x10.png",
+                 "bounds.pdf", "model_panel.png", "headroom.png"):  # fmt: skip
         assert (tmp_path / name).exists(), name
     md = (tmp_path / "table1.md").read_text()
     assert "J*(s0) paper" in md and "13.25" in md

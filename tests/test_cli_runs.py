@@ -23,7 +23,7 @@ from ssprisk.risk import CVaR
 from ssprisk.rover import RoverGrid
 from ssprisk.simulate import simulate
 
-DATA_FILES = ("table1.csv", "table1.md", "sensitivity.csv", "claims.csv")
+DATA_FILES = ("table1.csv", "table1.md", "sensitivity.csv", "claims.csv", "model_panel.csv")
 QUICK = ["reproduce", "--quick", "--runs", "200"]
 
 
@@ -66,7 +66,7 @@ def test_the_manifest_lists_every_output_with_its_checksum_versions_seeds_and_ti
     assert doc["command"] == ["ssprisk", *QUICK, "--out", str(out)]
     assert doc["versions"]["ssprisk"] == ssprisk.__version__ and doc["versions"]["cvxpy"]
     assert doc["seeds"]["table1"] == 2021 and doc["seeds"]["maps"]["10x20"] >= 0
-    assert set(doc["timings_s"]) == {"table1", "sensitivity", "figures", "total"}
+    assert set(doc["timings_s"]) == {"table1", "sensitivity", "model_panel", "figures", "total"}
     assert doc["timings_s"]["total"] >= doc["timings_s"]["table1"] > 0
 
 

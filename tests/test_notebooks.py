@@ -17,6 +17,7 @@ EXPECTED = [
     "04_dcp",
     "05_table1_reproduction",
     "06_your_own_model",
+    "07_what_the_missing_figures_decide",
 ]
 
 
