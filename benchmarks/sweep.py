@@ -9,9 +9,12 @@ The local pool is created by each :func:`ssprisk.sweep` call, so its start-up co
 Dask cluster is started once before timing, as a user's cluster would be. Each executor runs
 the sweep three times (once in ``--quick``): the speed-up is the best time's, as elsewhere in
 ``benchmarks/``, and ``worst_speedup`` shows the spread (on 2 cores the Dask scheduler and
-nannies share the CPUs with the workers, and the runs vary by up to 30%).
+nannies share the CPUs with the workers, and the runs vary by up to 30%). A control, a
+pure-Python loop on a 2-process pool, measures what parallel speed-up the machine gives at
+that moment; ``speedup_vs_capacity`` is the sweep's speed-up divided by it.
 """
 
+import concurrent.futures as cf
 import time
 
 import pandas as pd
@@ -19,6 +22,30 @@ import pandas as pd
 from ssprisk.sweep import sweep
 
 from .common import parse, write
+
+
+def _busy(n: int = 2_000_000) -> int:
+    s = 0
+    for i in range(n):
+        s += i * i
+    return s
+
+
+def control(workers: int, tasks: int = 8) -> float:
+    """The machine's parallel capacity right now: a pure-Python loop, pool time vs serial time.
+
+    On this shared 2-core VM it varies between runs (1.4-2.3x), so the sweep's speed-ups are
+    also reported relative to it.
+    """
+    t0 = time.perf_counter()
+    for _ in range(tasks):
+        _busy()
+    serial = time.perf_counter() - t0
+    with cf.ProcessPoolExecutor(workers) as pool:
+        list(pool.map(_busy, [2_000_000] * workers))  # start the workers first
+        t0 = time.perf_counter()
+        list(pool.map(_busy, [2_000_000] * tasks))
+        return serial / (time.perf_counter() - t0)
 
 
 def spec(n: int) -> dict:
@@ -69,6 +96,10 @@ def main():
                 "overhead_ms_per_task": 1e3 * overhead,
             }
         )
+    capacity = control(workers)
+    for row in rows:
+        row["speedup_vs_capacity"] = row["speedup"] / capacity
+    rows.append({"executor": "control: pure-Python loop", "tasks": 8, "seconds": float("nan"), "speedup": capacity})
     write(pd.DataFrame(rows), args.out, "sweep", title="Sweep: 30x30 CVaR_0.3 solves")
     print(pd.DataFrame(rows).to_string(index=False))
 
