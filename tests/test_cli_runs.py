@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pandas
 import pytest
@@ -160,10 +161,11 @@ def test_every_option_has_help_with_its_default_and_version_prints():
 
 
 def test_quick_takes_what_the_help_and_the_readme_say(two_runs):
-    # the help and README say "about 15 s" for --quick (1000 runs); 200 runs take a little less
+    # the help and README say "about 20 s" for --quick (1000 runs); 200 runs take a little less
     total = read_manifest(two_runs[0])["timings_s"]["total"]
     assert total < 40, total
-    assert "about 15 s" in build_parser().format_help() or "about 15 s" in _reproduce_help()
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    assert "about 20 s" in _reproduce_help() and "--quick` takes about 20 s" in readme
 
 
 def _reproduce_help():
