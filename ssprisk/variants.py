@@ -268,7 +268,7 @@ def stored_study() -> pd.DataFrame:
     It is :func:`random_map_study` with its defaults: 100 layouts per size (seeds 0-99), the
     three paper sizes, every variant of :data:`MODEL_VARIANTS`, Table 1's five measures;
     regenerate it with ``python -m ssprisk.variants --out ssprisk/data/random_map_study.csv``
-    (about 20 minutes on 2 cores; resumable with ``--sweep-dir``). The values are exact
+    (226 s on 2 cores; resumable with ``--sweep-dir``). The values are exact
     (no Monte Carlo), so a rerun gives the same numbers.
     """
     with files("ssprisk").joinpath("data", "random_map_study.csv").open() as fh:
