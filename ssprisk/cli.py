@@ -45,6 +45,7 @@ from .experiments import (
     table1,
     table1_markdown,
 )
+from .gridworld import OBSTACLE_MODES, SLIP_MODELS
 from .outputs import MANIFEST, atomic_path, read_manifest, staged_folder, write_manifest
 from .risk import CVaR, EVaR, Expectation, parse_risk
 from .rover import PAPER_SEEDS, PAPER_SIZES, PAPER_UNCERTAIN, RoverGrid
@@ -155,6 +156,16 @@ def _slip_arg(text: str) -> float:
     return v
 
 
+def _nonneg_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        v = float("nan")
+    if not (v >= 0 and v < float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
+    return v
+
+
 def _demo(args) -> int:
     ssp = one_state_example()
     print("One-state SSP: cost 1, self-loop 0.5, goal 0.5")
@@ -171,19 +182,25 @@ def _demo(args) -> int:
 
 def _solve(args) -> int:
     M, N = args.grid
+    if (args.obstacle_mode == "passable") != (args.collision_cost is None):
+        raise _UsageError("--collision-cost goes with --obstacle-mode crash, reset or wall, and they need it")
     if args.plot:
         _writable_folder(Path(args.plot).parent, "--plot's folder")
     _check_memory(RoverGrid.memory_estimate(M, N), f"a {M}x{N} grid", "use a smaller --grid")
     n_unc = PAPER_UNCERTAIN.get((M, N), 0)
     seed = args.seed if args.seed is not None else PAPER_SEEDS.get((M, N), 0)
-    grid = RoverGrid(
-        M, N, slip=args.slip, slip_model=args.slip_model, n_uncertain=n_unc, seed=seed, progress=args.progress
-    )
+    try:
+        grid = RoverGrid(M, N, slip=args.slip, slip_model=args.slip_model, n_uncertain=n_unc, seed=seed,
+                         obstacle_mode=args.obstacle_mode, collision_cost=args.collision_cost,
+                         progress=args.progress)  # fmt: skip
+    except ValueError as exc:  # a model the arguments describe cannot be built: their error
+        raise _UsageError(str(exc)) from None
     risk = args.risk
     sol = solve(grid.ssp, risk, method=args.method, on_failure="return", progress=args.progress)
     # the certificate the solver used (the DCP computes its own bound, not this verdict)
     cert = sol.certificate if sol.certificate is not None else robust_certificate(grid.ssp, risk, bound=False)
-    head = f"{M}x{N} rover grid, slip {args.slip:g} ({args.slip_model}), seed {seed}"
+    mode = "" if args.collision_cost is None else f", {args.obstacle_mode} obstacles (C={args.collision_cost:g})"
+    head = f"{M}x{N} rover grid, slip {args.slip:g} ({args.slip_model}){mode}, seed {seed}"
     print(f"{head}, risk {risk.name}, method {args.method}")
     if sol.converged:
         print(f"J*(s0) = {sol.value_at():.10g}")
@@ -416,9 +433,21 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--slip", type=_slip_arg, default=0.1, help="slip probability in [0, 1) (default 0.1)")
     s.add_argument(
         "--slip-model",
-        choices=("uniform", "lateral"),
+        choices=SLIP_MODELS,
         default="uniform",
-        help="where a slip goes: any other direction, or only sideways (default uniform)",
+        help="where a slip goes (see ssprisk.gridworld; default uniform, Table 1's)",
+    )
+    s.add_argument(
+        "--obstacle-mode",
+        choices=OBSTACLE_MODES,
+        default="passable",
+        help="what an obstacle does (see ssprisk.gridworld; default passable, Table 1's)",
+    )
+    s.add_argument(
+        "--collision-cost",
+        type=_nonneg_float,
+        default=None,
+        help="the cost C of a collision with --obstacle-mode crash, reset or wall (default: none)",
     )
     s.add_argument(
         "--seed", type=_seed_arg, default=None, help="obstacle layout seed (default: the paper grid's, else 0)"

@@ -10,6 +10,8 @@ import pytest
 from ssprisk import cli
 from ssprisk.api import solve
 from ssprisk.cli import main
+from ssprisk.risk import EVaR
+from ssprisk.rover import RoverGrid
 
 
 def test_solve_happy_path(capsys, tmp_path):
@@ -37,6 +39,8 @@ def test_solve_methods_agree(capsys, method):
         (["reproduce", "--runs", "-3"], "positive integer"),
         (["solve", "--seed", "-1"], "seed must be a non-negative integer"),
         (["solve", "--grid", "-2x3"], "positive sides"),
+        (["solve", "--obstacle-mode", "lava"], "invalid choice"),
+        (["solve", "--obstacle-mode", "crash", "--collision-cost", "-1"], "finite number >= 0"),
         (["frobnicate"], "invalid choice"),
     ],
 )
@@ -111,8 +115,31 @@ def test_ctrl_c_during_reproduce_is_one_line_exit_130_and_leaves_no_partial_file
         stderr=subprocess.PIPE,
         text=True,
     )
-    time.sleep(6.0)  # past the imports, inside the computation (a quick run takes about 11 s)
+    time.sleep(6.0)  # past the imports, inside the computation (a quick run takes about 20 s)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130 and err == "ssprisk: interrupted (no partial output file was left)\n"
     assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+@pytest.mark.parametrize(
+    "argv,match",
+    [
+        (["--obstacle-mode", "crash"], "--collision-cost goes with"),
+        (["--collision-cost", "5"], "--collision-cost goes with"),
+        (["--obstacle-mode", "wall", "--collision-cost", "0"], "collision_cost > 0"),
+    ],
+)
+def test_obstacle_modes_need_a_collision_cost_and_only_they(argv, match, capsys):
+    rc = main(["solve", "--grid", "4x5", *argv])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1 and match in err
+
+
+def test_solve_under_another_model_is_the_librarys_solve(capsys):
+    rc = main(["solve", "--grid", "10x10", "--risk", "evar:0.3", "--obstacle-mode", "crash", "--collision-cost", "100"])
+    out = capsys.readouterr().out
+    grid = RoverGrid(10, 10, seed=2021, n_uncertain=4, obstacle_mode="crash", collision_cost=100.0)
+    J = solve(grid.ssp, EVaR(0.3)).value_at()
+    assert rc == 0 and "crash obstacles (C=100)" in out and f"J*(s0) = {J:.10g}" in out
+    assert 100 < J < 200  # a crash costs 100; the risk-averse policy crashes soon (notebook 07)
