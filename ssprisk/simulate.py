@@ -397,6 +397,8 @@ def collision_floor(grid: RoverGrid, obstacle_map=None) -> CollisionFloor:
     ----------
     grid : RoverGrid
     obstacle_map : ndarray of bool, shape (S,), optional
+        A realized map. The dynamics stay the grid's own (its nominal obstacle cells keep the
+        rules of its ``obstacle_mode``); only the cells of this map count as collisions.
 
     Returns
     -------
