@@ -143,3 +143,15 @@ def test_solve_under_another_model_is_the_librarys_solve(capsys):
     J = solve(grid.ssp, EVaR(0.3)).value_at()
     assert rc == 0 and "crash obstacles (C=100)" in out and f"J*(s0) = {J:.10g}" in out
     assert 100 < J < 200  # a crash costs 100; the risk-averse policy crashes soon (notebook 07)
+
+
+def test_running_out_of_memory_midway_is_one_line_and_exit_1(capsys, monkeypatch):
+    """A request under the estimate that still runs out (numpy's _ArrayMemoryError is a MemoryError)."""
+
+    def oom(*args, **kwargs):
+        raise MemoryError("Unable to allocate 67.1 GiB for an array")
+
+    monkeypatch.setattr(cli, "solve", oom)
+    assert main(["solve", "--grid", "30x30"]) == 1
+    err = capsys.readouterr().err
+    assert err == "ssprisk: error: out of memory; try a smaller --grid or fewer --runs\n"
