@@ -29,7 +29,14 @@ import numpy as np
 
 from .errors import ConvergenceWarning, IllPosedError, warn
 from .graph import reachers, usable_actions, zero_cost_trap
-from .linalg import AbsorbingSolver, SingularSystemError, resolve_linear_solver, restricted_system
+from .linalg import (
+    AMG_MIN_UNKNOWNS,
+    AbsorbingSolver,
+    SingularSystemError,
+    resolve_linear_solver,
+    restricted_system,
+    structural_symmetry,
+)
 from .mdp import SSP, check_ssp
 from .operators import policy_values, relative_residual
 from .progress import IterationProgress
@@ -179,7 +186,12 @@ def make_context(
     _check_ssp_and_risk(ssp, risk)
     t0 = time.perf_counter()
     S = ssp.n_states
-    lin = AbsorbingSolver(backend=resolve_linear_solver(linear_solver, int((~ssp.is_goal).sum())))
+    n_unknowns = int((~ssp.is_goal).sum())
+    # the graph's symmetry decides AMG against LU, so only look at it when the size allows AMG
+    symmetry = (
+        structural_symmetry(ssp.succ, ssp.prob) if linear_solver == "auto" and n_unknowns >= AMG_MIN_UNKNOWNS else None
+    )
+    lin = AbsorbingSolver(backend=resolve_linear_solver(linear_solver, n_unknowns, symmetry))
     if not check_wellposed:
         finite, allowed, cert = np.ones(S, bool), None, None
     else:

@@ -28,8 +28,12 @@ Two backends:
   Newton method), and the true residual is checked afterwards: if AMG does not reach it,
   the system is solved again with the direct backend, and the fallback is counted.
 
-``"auto"`` (the default everywhere) uses ``"direct"`` below :data:`AMG_MIN_UNKNOWNS` unknowns
-and ``"amg"`` from there on.
+``"auto"`` (the default everywhere) chooses by what the matrix is, not by its size alone:
+``"amg"`` for at least :data:`AMG_MIN_UNKNOWNS` unknowns *and* a structurally symmetric-ish
+transition graph (:func:`structural_symmetry` at least :data:`AMG_MIN_SYMMETRY`: grid worlds,
+where moves go both ways), ``"direct"`` otherwise. Protocol models from PRISM are nearly
+acyclic (symmetry 0.0 on consensus, csma and firewire), and there AMG was 2-14x slower than
+the sparse LU and less accurate (benchmarks/RESULTS.md).
 """
 
 from __future__ import annotations
@@ -50,6 +54,8 @@ __all__ = [
     "SingularSystemError",
     "resolve_linear_solver",
     "restricted_system",
+    "structural_symmetry",
+    "AMG_MIN_SYMMETRY",
 ]
 
 #: The accepted values of the ``linear_solver`` option.
@@ -59,6 +65,10 @@ LINEAR_SOLVERS = ("auto", "direct", "amg")
 #: grids (full Newton solves): at 10^4 unknowns the two are within 25% of each other, at
 #: 2.25*10^4 AMG is 1.2-1.7x faster and at 6.25*10^4 1.4-2.4x (benchmarks/RESULTS.md).
 AMG_MIN_UNKNOWNS = 15_000
+
+#: ``"auto"`` uses AMG only on transition graphs at least this structurally symmetric. Rover
+#: grids have 1.0, the PRISM protocol models 0.0 (consensus, csma, firewire).
+AMG_MIN_SYMMETRY = 0.5
 
 #: Cap on the BiCGSTAB iterations of one AMG solve. AIR-preconditioned BiCGSTAB gains about
 #: two digits per iteration on rover grids, so the cap only bites when the hierarchy does not
@@ -138,12 +148,48 @@ def restricted_system(succ: np.ndarray, weight: np.ndarray, unknown: np.ndarray)
     return idx, A
 
 
-def resolve_linear_solver(linear_solver: str, n_unknowns: int) -> str:
-    """The backend ``"auto"`` stands for at this size, after validating the option."""
+def structural_symmetry(succ: np.ndarray, weight: np.ndarray) -> float:
+    """The fraction of the graph's edges ``s -> s'`` (``s != s'``) whose reverse is an edge too.
+
+    Parameters
+    ----------
+    succ, weight : ndarray of shape (..., K) with leading axis S
+        Padded successor lists (any number of middle axes, e.g. actions); an edge has
+        positive weight.
+
+    Returns
+    -------
+    float in [0, 1]; 1.0 for a graph without edges.
+
+    >>> structural_symmetry(np.array([[1], [0]]), np.ones((2, 1)))  # 0 <-> 1
+    1.0
+    >>> structural_symmetry(np.array([[1], [1]]), np.ones((2, 1)))  # 0 -> 1 only
+    0.0
+    """
+    S = succ.shape[0]
+    rows = np.broadcast_to(np.arange(S).reshape((S,) + (1,) * (succ.ndim - 1)), succ.shape).ravel()
+    cols = np.asarray(succ).ravel()
+    keep = (np.asarray(weight).ravel() > 0) & (rows != cols)
+    if not keep.any():
+        return 1.0
+    adj = sp.csr_array((np.ones(int(keep.sum())), (rows[keep], cols[keep])), shape=(S, S))
+    adj.sum_duplicates()
+    adj.data[:] = 1.0
+    return float(adj.multiply(adj.T).nnz / adj.nnz)
+
+
+def resolve_linear_solver(linear_solver: str, n_unknowns: int, symmetry: float | None = None) -> str:
+    """The backend ``"auto"`` stands for, after validating the option.
+
+    ``"amg"`` from :data:`AMG_MIN_UNKNOWNS` unknowns on, unless the transition graph's
+    ``symmetry`` (:func:`structural_symmetry`; None: unknown, taken as grid-like) is below
+    :data:`AMG_MIN_SYMMETRY`; ``"direct"`` otherwise.
+    """
     if linear_solver not in LINEAR_SOLVERS:
         raise ValueError(f"linear_solver must be one of {LINEAR_SOLVERS}, got {linear_solver!r}")
     if linear_solver == "auto":
-        return "amg" if n_unknowns >= AMG_MIN_UNKNOWNS else "direct"
+        grid_like = symmetry is None or symmetry >= AMG_MIN_SYMMETRY
+        return "amg" if n_unknowns >= AMG_MIN_UNKNOWNS and grid_like else "direct"
     return linear_solver
 
 

@@ -31,7 +31,8 @@ Options common to the exact solvers (:class:`VISettings`, :class:`PISettings`,
 ``linear_solver`` : {"auto", "direct", "amg"}
     Backend of the sparse linear solves (see :mod:`ssprisk.linalg`): a fresh sparse LU,
     warm-started algebraic multigrid, or ``"auto"`` (LU below
-    :data:`ssprisk.linalg.AMG_MIN_UNKNOWNS` unknowns, AMG above). Not used by VI.
+    :data:`ssprisk.linalg.AMG_MIN_UNKNOWNS` unknowns or on transition graphs that are not
+    grid-like, AMG otherwise: see :mod:`ssprisk.linalg`). Not used by VI.
 """
 
 from __future__ import annotations

@@ -120,3 +120,33 @@ def test_screened_bellman_step_is_exact_where_it_matters():
         assert np.array_equal(operators.greedy(scr, cur), operators.greedy(full, cur))
         assert np.all(scr <= full * (1 + 1e-13) + 1e-13)  # screened entries are lower bounds
     assert np.isfinite(hint).mean() > 0.3
+
+
+def test_structural_symmetry_of_grids_chains_and_protocols():
+    from ssprisk.examples import chain_ssp
+    from ssprisk.linalg import structural_symmetry
+    from ssprisk.rover import RoverGrid
+
+    g = RoverGrid(12, 12, seed=3).ssp
+    # every move can be undone, except the two into the absorbing goal: of the 4*12*11 ordered
+    # neighbour pairs the goal's two outgoing ones are missing, and the two into it unanswered
+    assert structural_symmetry(g.succ, g.prob) == pytest.approx(1 - 2 / (4 * 12 * 11 - 2))
+    c = chain_ssp(50, 0.7)  # forward or stay: no edge has a reverse
+    assert structural_symmetry(c.succ, c.prob) == 0.0
+    # two states that swap, a third that only enters them: 2 of 3 edges have a reverse
+    succ = np.array([[[1]], [[0]], [[0]]])
+    assert structural_symmetry(succ, np.ones(succ.shape)) == pytest.approx(2 / 3)
+
+
+def test_auto_chooses_lu_on_protocol_like_graphs_and_amg_on_grids():
+    from ssprisk.evaluation import make_context
+    from ssprisk.examples import chain_ssp
+    from ssprisk.linalg import AMG_MIN_SYMMETRY
+    from ssprisk.risk import Expectation
+
+    assert resolve_linear_solver("auto", AMG_MIN_UNKNOWNS, symmetry=AMG_MIN_SYMMETRY) == "amg"
+    assert resolve_linear_solver("auto", AMG_MIN_UNKNOWNS, symmetry=0.0) == "direct"
+    assert resolve_linear_solver("amg", 10, symmetry=0.0) == "amg"  # an explicit choice is kept
+    chain = chain_ssp(AMG_MIN_UNKNOWNS + 10, 0.7)  # large, but acyclic-ish like a PRISM protocol
+    ctx = make_context(chain, Expectation(), check_wellposed=False, on_failure="return")
+    assert ctx.lin.backend == "direct"
