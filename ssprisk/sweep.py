@@ -49,7 +49,9 @@ Nothing lost
 With ``out=``, finished records are appended to ``out/parts/`` as Parquet files, each
 written atomically (:func:`ssprisk.outputs.atomic_path`) every ``flush_every`` seconds and at
 the end; ``out/results.parquet`` (all records of the sweep, in task order) is written when
-the sweep completes. Rerunning a sweep into the same folder skips every task whose key is
+the sweep completes. A process killed while writing a part (SIGKILL, a power cut) can leave
+a hidden temporary file ``parts/.part-*.tmp.parquet``: it is never read, and can be deleted.
+Rerunning a sweep into the same folder skips every task whose key is
 already there, so an interrupted (even killed) sweep resumes where it stopped and loses at
 most the last ``flush_every`` seconds of work. Parquet rather than CSV: the records keep
 their types exactly (float64 bit for bit, integers, booleans, empty strings), and a part is

@@ -112,7 +112,10 @@ def test_a_killed_sweep_resumes_with_each_task_exactly_once(tmp_path, serial):
     proc.wait()
     stored = load_results(out)
     assert 3 <= len(stored) < N_TASKS, len(stored)  # killed part-way, the finished tasks kept
-    assert not (out / "results.parquet").exists() and not list((out / "parts").glob(".*"))
+    assert not (out / "results.parquet").exists()
+    # every part under its final name is complete (load_results read them all); a kill during a
+    # write can only leave a hidden temporary file, which is ignored
+    assert all(p.name.startswith(".") for p in (out / "parts").iterdir() if not p.name.startswith("part-"))
     resumed = sweep(SPEC, executor="serial", seed=11, out=out)
     assert resumed.attrs == {"reused": len(stored), "computed": N_TASKS - len(stored)}
     assert resumed.key.is_unique and len(resumed) == N_TASKS
