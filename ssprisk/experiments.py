@@ -24,7 +24,7 @@ from .examples import one_state_example
 from .mdp import SSP
 from .progress import bar
 from .risk import CVaR, EVaR, Expectation, RiskMeasure
-from .rover import PAPER_SEEDS, PAPER_SIZES, PAPER_UNCERTAIN, RoverGrid, paper_grid
+from .rover import PAPER_SIZES, RoverGrid, paper_grid, paper_grid_spec
 from .simulate import simulate
 from .solvers import brute_force, value_iteration
 from .sweep import sweep
@@ -229,13 +229,12 @@ def sensitivity(
         ``rel_accuracy`` is its certified relative error (``Solution.stats.error_bound``):
         values near 1e17, as for EVaR_0.3 at slip 0.2, carry no certified digit (``inf``).
     """
+    # paper_grid_spec raises for a size that is not in Table 1, as table1 does
     specs = [
-        {"grid": f"{M}x{N}", "map_seed": PAPER_SEEDS[(M, N)], "n_uncertain": PAPER_UNCERTAIN[(M, N)],
-         "slip": [float(x) for x in slips], "slip_model": slip_model, "risk": [r.name for r in risks], "runs": runs}
+        {**paper_grid_spec(M, N), "slip": [float(x) for x in slips], "slip_model": slip_model,
+         "risk": [r.name for r in risks], "runs": runs}
         for M, N in sizes
     ]  # fmt: skip
-    for M, N in sizes:
-        paper_grid(M, N)  # a size that is not in Table 1 is an error here, as in table1
     rec = sweep(specs, executor=executor, out=out, seed=seed, progress=progress)
     failed = rec[rec.status == "error"]
     if len(failed):

@@ -42,7 +42,16 @@ from .gridworld import OBSTACLE_MODES, SLIP_MODELS, grid_model, step_targets
 from .mdp import SSP
 from .progress import ITERATION_MIN_STATES, bar, check_progress
 
-__all__ = ["RoverGrid", "paper_grid", "PAPER_SIZES", "PAPER_SEEDS", "PAPER_UNCERTAIN", "ACTIONS", "ARROWS"]
+__all__ = [
+    "RoverGrid",
+    "paper_grid",
+    "paper_grid_spec",
+    "PAPER_SIZES",
+    "PAPER_SEEDS",
+    "PAPER_UNCERTAIN",
+    "ACTIONS",
+    "ARROWS",
+]
 
 #: Action names, in index order (see ssprisk.gridworld for the moves).
 ACTIONS = ("E", "W", "N", "S")
@@ -373,7 +382,26 @@ def paper_grid(M: int, N: int, *, slip: float = 0.1, slip_model: str = "uniform"
     Its layout seed is ``PAPER_SEEDS[(M, N)]`` and its number of uncertain obstacles
     ``PAPER_UNCERTAIN[(M, N)]`` (2, 4, 8).
     """
+    spec = paper_grid_spec(M, N)
+    return RoverGrid(int(M), int(N), slip=slip, slip_model=slip_model, n_uncertain=spec["n_uncertain"],
+                     seed=spec["map_seed"])  # fmt: skip
+
+
+def paper_grid_spec(M: int, N: int) -> dict:
+    """The map of Table 1's ``M x N`` grid as :mod:`ssprisk.sweep` spec keys.
+
+    ``{"grid": "MxN", "map_seed": PAPER_SEEDS[(M, N)], "n_uncertain": PAPER_UNCERTAIN[(M, N)]}``:
+    the layout :func:`paper_grid` builds, for sweeps over the paper's maps.
+
+    >>> paper_grid_spec(10, 20)
+    {'grid': '10x20', 'map_seed': 2021, 'n_uncertain': 8}
+
+    Raises
+    ------
+    ValueError
+        For a size that is not in Table 1.
+    """
     key = (int(M), int(N))
     if key not in PAPER_SEEDS:
         raise ValueError(f"Table 1 has grids {list(PAPER_SEEDS)}; got {M}x{N}")
-    return RoverGrid(*key, slip=slip, slip_model=slip_model, n_uncertain=PAPER_UNCERTAIN[key], seed=PAPER_SEEDS[key])
+    return {"grid": f"{key[0]}x{key[1]}", "map_seed": PAPER_SEEDS[key], "n_uncertain": PAPER_UNCERTAIN[key]}

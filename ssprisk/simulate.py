@@ -491,10 +491,10 @@ def worst_case_chain(grid: RoverGrid, risk, solution) -> WorstCaseChain:
     x = np.zeros(ssp.n_states)
     x[idx] = AbsorbingSolver("direct").solve(A.T.tocsr(), e)
     intended = step_targets(grid.M, grid.N)[np.arange(ssp.n_states), pol]
-    stay_mass = (q * (succ == intended[:, None])).sum(axis=1)
+    intended_mass = (q * (succ == intended[:, None])).sum(axis=1)
     counted = unk.copy()
     if grid.obstacle_mode in ("crash", "reset"):
         counted &= ~grid.obstacle_mask()
     w = x * counted
-    eff = float((w * (1.0 - stay_mass)).sum() / w.sum()) if w.sum() > 0 else 0.0
+    eff = float((w * (1.0 - intended_mass)).sum() / w.sum()) if w.sum() > 0 else 0.0
     return WorstCaseChain(float(x.sum()), eff, x)

@@ -31,7 +31,7 @@ import pandas as pd
 
 from .api import solve
 from .risk import RiskMeasure
-from .rover import PAPER_SEEDS, PAPER_SIZES, PAPER_UNCERTAIN, RoverGrid
+from .rover import PAPER_SIZES, PAPER_UNCERTAIN, RoverGrid, paper_grid_spec
 from .sweep import sweep
 
 __all__ = [
@@ -130,8 +130,7 @@ def model_panel(
     """
     variants = MODEL_VARIANTS if variants is None else variants
     specs = [
-        {"grid": f"{M}x{N}", "map_seed": PAPER_SEEDS[(M, N)], "n_uncertain": PAPER_UNCERTAIN[(M, N)],
-         "risk": _risk_names(risks), "floor": True, "chain": True, **opts}
+        {**paper_grid_spec(M, N), "risk": _risk_names(risks), "floor": True, "chain": True, **opts}
         for opts in variants.values() for M, N in sizes
     ]  # fmt: skip
     rec = sweep(specs, executor=executor, out=out, progress=progress)
