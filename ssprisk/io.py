@@ -25,8 +25,9 @@ import numpy as np
 
 from .errors import InvalidSSPError
 from .mdp import SSP
+from .outputs import write_text
 
-__all__ = ["from_prism", "from_storm", "from_gymnasium"]
+__all__ = ["from_prism", "from_storm", "from_gymnasium", "to_drn"]
 
 
 def _stormpy():
@@ -125,7 +126,9 @@ def from_prism(path, *, constants: str = "", reward: str | None = None, target: 
     constants : str, optional
         Values for the program's undefined constants, e.g. ``"K=16,N=2"``.
     reward, target
-        As in :func:`from_storm`; ``target`` is a label of the program.
+        As in :func:`from_storm`; ``target`` is a label of the program or a PRISM expression
+        over its variables (e.g. ``"s1=12 & s2=12"``, as in the benchmark suite's WLAN
+        properties).
     exact : bool, optional
         Build with exact (rational) arithmetic; the probabilities are then rounded once, to
         float64, by ssprisk.
@@ -150,19 +153,75 @@ def from_prism(path, *, constants: str = "", reward: str | None = None, target: 
     if prog.has_undefined_constants:
         names = [c.name for c in prog.constants if not c.defined]
         raise InvalidSSPError(f"the program has undefined constants {names}; give them with constants='...'")
-    if not prog.has_label(target):
-        raise InvalidSSPError(
-            f"the program has no label {target!r}; its labels are {[lab.name for lab in prog.labels]}"
-        )
     names = [r.name for r in prog.reward_models]
     if reward is None and len(names) == 1:
         reward = names[0]
     if reward is None or reward not in names:
         raise InvalidSSPError(f"name the reward model with reward=...; the program has {names or 'none'}")
     which = f'{{"{reward}"}}' if reward else ""  # an unnamed reward model is the default one
-    props = stormpy.parse_properties(f'R{which}min=? [F "{target}"]', prog)
+    labels = [lab.name for lab in prog.labels]
+    goal = f'"{target}"' if prog.has_label(target) else target
+    try:
+        props = stormpy.parse_properties(f"R{which}min=? [F {goal}]", prog)
+    except Exception:  # stormpy raises its own exception types
+        raise InvalidSSPError(
+            f"the program has no label {target!r} and it is not a PRISM expression over its variables; "
+            f"its labels are {labels}"
+        ) from None
     model = (stormpy.build_model[stormpy.Rational] if exact else stormpy.build_model)(prog, props)
+    if not prog.has_label(target):
+        # Storm labels the states of an expression's atoms with the expression's own text
+        target = _expression_label(model, labels, target)
     return from_storm(model, reward=reward, target=target)
+
+
+def _expression_label(model, labels: list[str], expression: str) -> str:
+    new = sorted(set(model.labeling.get_labels()) - set(labels) - {"init", "deadlock"})
+    if len(new) != 1:
+        raise InvalidSSPError(f"target {expression!r}: Storm built labels {new}, expected exactly one")
+    return new[0]
+
+
+def to_drn(ssp: SSP, path) -> Path:
+    """Write an :class:`~ssprisk.SSP` in Storm's explicit DRN format, for Storm to check.
+
+    Each available action becomes a choice with its cost as the action reward of the reward
+    model ``"cost"``; only successors of positive probability are written, and floats are written
+    with ``repr`` (which round-trips float64 exactly). The goal states are labelled ``"goal"``,
+    the start ``"init"``, so that Storm's ``R{"cost"}min=? [F "goal"]`` is ssprisk's value under
+    :class:`~ssprisk.Expectation`, and ``from_storm(stormpy.build_model_from_drn(path),
+    target="goal")`` gives the SSP back.
+
+    Parameters
+    ----------
+    ssp : SSP
+    path : str or Path
+        The file to write (atomically: a partial file is never left under this name).
+
+    Returns
+    -------
+    Path
+    """
+    S = ssp.n_states
+    s_idx, a_idx = np.nonzero(ssp.available)
+    live = ssp.prob[s_idx, a_idx] > 0  # (n_choices, K)
+    per_choice = live.sum(axis=1)
+    succ, prob = ssp.succ[s_idx, a_idx][live], ssp.prob[s_idx, a_idx][live]
+    trans = [f"\t\t{t} : {p!r}" for t, p in zip(succ.tolist(), prob.tolist(), strict=True)]
+    choice = [f"\taction {a} [{c!r}]" for a, c in zip(a_idx.tolist(), ssp.cost[s_idx, a_idx].tolist(), strict=True)]
+    labels = np.where(ssp.is_goal, " goal", "").astype(object)
+    labels[ssp.start] = " init" + labels[ssp.start]
+    head = [f"state {s} [0]{lab}" for s, lab in zip(range(S), labels.tolist(), strict=True)]
+    lines = ["@type: MDP", "@parameters", "", "@reward_models", "cost", "@nr_states", str(S), "@nr_choices",
+             str(len(s_idx)), "@model"]  # fmt: skip
+    first_choice = np.searchsorted(s_idx, np.arange(S))
+    ends = np.cumsum(per_choice)
+    for s in range(S):
+        lines.append(head[s])
+        for c in range(first_choice[s], first_choice[s + 1] if s + 1 < S else len(s_idx)):
+            lines.append(choice[c])
+            lines.extend(trans[ends[c] - per_choice[c] : ends[c]])
+    return write_text(path, "\n".join(lines) + "\n")
 
 
 def from_gymnasium(env, *, cost: str = "negative_reward", shift: float | None = None, start=None) -> SSP:

@@ -118,3 +118,36 @@ def test_importer_errors_are_clear(tmp_path):
         from_prism(files.prism_mdp_coin_2_2, constants="K=16", target="finished")  # K is defined in the file
     with pytest.raises(FileNotFoundError, match="no PRISM file"):
         from_prism(tmp_path / "missing.nm")
+
+
+def test_a_target_expression_is_the_label_it_spells():
+    """The benchmark suite's WLAN properties name their target by an expression, not a label."""
+    path = Path(files.prism_mdp_coin_2_2).parent / "csma2_2.nm"
+    by_label = from_prism(path, reward="time", target="all_delivered")
+    by_expression = from_prism(path, reward="time", target="s1=4 & s2=4")  # the label's definition
+    assert np.array_equal(by_label.is_goal, by_expression.is_goal) and by_label.is_goal.any()
+    assert np.array_equal(by_label.prob, by_expression.prob) and np.array_equal(by_label.cost, by_expression.cost)
+    with pytest.raises(ssprisk.InvalidSSPError, match="not a PRISM expression"):
+        from_prism(path, reward="time", target="s1 = = 4")
+
+
+@pytest.mark.parametrize("name", ["rover", "coin2-2", "maze"])
+def test_drn_export_is_read_back_by_storm_with_the_same_values(name, tmp_path):
+    from ssprisk.io import to_drn
+    from ssprisk.rover import paper_grid
+
+    paths = {m[0]: m[1] for m in MODELS}
+    target = "finished" if name == "coin2-2" else "goal"
+    ssp = paper_grid(10, 10).ssp if name == "rover" else from_prism(paths[name], target=target)
+    model = stormpy.build_model_from_drn(str(to_drn(ssp, tmp_path / "m.drn")))
+    back = from_storm(model, target="goal", reward="cost")
+    assert back.n_states == ssp.n_states and back.start == ssp.start
+    assert np.array_equal(back.is_goal, ssp.is_goal)
+    prop = stormpy.parse_properties('R{"cost"}min=? [F "goal"]')[0]
+    env = stormpy.Environment()
+    env.solver().force_soundness = True
+    env.solver().min_max().precision = stormpy.Rational(1e-12)
+    ref = np.array(stormpy.model_checking(model, prop, environment=env).get_value_vector())
+    ours = solve(ssp, Expectation(), on_failure="return").J  # maze has zero costs: not certified, still exact
+    again = solve(back, Expectation(), on_failure="return").J
+    assert np.allclose(ours, ref, rtol=1e-9, atol=0) and np.allclose(again, ours, rtol=1e-12, atol=0)
