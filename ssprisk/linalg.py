@@ -38,7 +38,13 @@ the sparse LU and less accurate (benchmarks/RESULTS.md).
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
+import os
+import sys
+import tempfile
 import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -86,6 +92,12 @@ _AIR_OPTIONS = {
 }
 
 
+try:  # the C library, to flush printf's buffers (see native_output_captured)
+    _LIBC = ctypes.CDLL(None)
+except (OSError, TypeError):  # pragma: no cover - platforms without a process-wide handle (Windows)
+    _LIBC = None
+
+
 class SingularSystemError(ArithmeticError):
     """The absorbing-chain matrix is singular to working precision."""
 
@@ -101,6 +113,10 @@ class LinearStats:
     solves, amg_setups, krylov_iterations, fallbacks : int
         Linear solves, AMG hierarchies built, BiCGSTAB iterations, and AMG solves that missed
         their tolerance and were redone by the direct backend.
+    native_messages : int
+        Lines that pyamg's compiled code printed during the solves (e.g. "zero diagonal
+        encountered in Jacobi; ignored", harmless: every AMG answer's true residual is checked).
+        They are captured, counted here and not shown.
     """
 
     backend: str = "direct"
@@ -108,6 +124,7 @@ class LinearStats:
     amg_setups: int = 0
     krylov_iterations: int = 0
     fallbacks: int = 0
+    native_messages: int = 0
 
 
 def restricted_system(succ: np.ndarray, weight: np.ndarray, unknown: np.ndarray) -> tuple[np.ndarray, sp.csr_array]:
@@ -193,6 +210,46 @@ def resolve_linear_solver(linear_solver: str, n_unknowns: int, symmetry: float |
     return linear_solver
 
 
+@dataclass
+class CapturedOutput:
+    """What :func:`native_output_captured` caught: the text and its number of lines."""
+
+    text: str = ""
+    lines: int = 0
+
+
+@contextlib.contextmanager
+def native_output_captured() -> Iterator[CapturedOutput]:
+    """Capture what compiled code writes to the process's standard output (file descriptor 1).
+
+    pyamg's C++ kernels print warnings with ``printf`` (22,800 lines of "zero diagonal
+    encountered in Jacobi" in one EVaR solve of a PRISM model), which ``contextlib.redirect_stdout``
+    cannot catch: the descriptor itself is pointed at a temporary file for the duration, and the
+    C library's buffers are flushed into it before it is restored.
+    """
+    out = CapturedOutput()
+    with tempfile.TemporaryFile() as tmp:
+        _flush_all()
+        saved = os.dup(1)
+        os.dup2(tmp.fileno(), 1)
+        try:
+            yield out
+        finally:
+            _flush_all()
+            os.dup2(saved, 1)
+            os.close(saved)
+            tmp.seek(0)
+            out.text = tmp.read().decode(errors="replace")
+            out.lines = out.text.count("\n")
+
+
+def _flush_all() -> None:
+    with contextlib.suppress(AttributeError, OSError, ValueError):
+        sys.stdout.flush()
+    if _LIBC is not None:
+        _LIBC.fflush(None)  # C stdio buffers (printf) of every stream
+
+
 def _direct(A, b: np.ndarray) -> np.ndarray:
     with warnings.catch_warnings():
         warnings.simplefilter("error", spla.MatrixRankWarning)
@@ -234,11 +291,14 @@ class AbsorbingSolver:
     amg_setups: int = 0
     krylov_iterations: int = 0
     fallbacks: int = 0
+    native_messages: int = 0
     _ml: object = field(default=None, repr=False)
 
     def stats(self) -> LinearStats:
         """A frozen snapshot of the counts."""
-        return LinearStats(self.backend, self.solves, self.amg_setups, self.krylov_iterations, self.fallbacks)
+        return LinearStats(
+            self.backend, self.solves, self.amg_setups, self.krylov_iterations, self.fallbacks, self.native_messages
+        )
 
     def solve(self, A, b: np.ndarray, *, x0: np.ndarray | None = None, rtol: float = 1e-13) -> np.ndarray:
         r"""Solve :math:`A x = b` for an absorbing-chain matrix :math:`A = I - W_{UU}`.
@@ -274,6 +334,15 @@ class AbsorbingSolver:
         x = np.zeros(n) if x0 is None else np.array(x0, dtype=np.float64)
         if self._converged(Ar, b, x, rtol):
             return x
+        with native_output_captured() as captured:
+            y = self._amg(Ar, b, x, rtol)
+        self.native_messages += captured.lines
+        if y is not None:
+            return y
+        self.fallbacks += 1
+        return _direct(A, b)
+
+    def _amg(self, Ar, b, x, rtol) -> np.ndarray | None:
         self._setup(Ar)
         # The target is relative to max(1, |x|, |b|); x0 = None gives no scale, so a second
         # pass continues from the first answer with the scale of the solution.
@@ -281,12 +350,11 @@ class AbsorbingSolver:
             target = rtol * max(1.0, float(np.abs(x).max()), float(np.abs(b).max()))
             y = self._bicgstab(Ar, b, x, target)
             if y is None:
-                break
+                return None
             if self._converged(Ar, b, y, rtol):
                 return y
             x = y
-        self.fallbacks += 1
-        return _direct(A, b)
+        return None
 
     @staticmethod
     def _converged(Ar, b, x, rtol) -> bool:

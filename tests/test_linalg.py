@@ -1,5 +1,7 @@
 """The sparse linear solves (ssprisk.linalg) and the fast path of the solvers against plain VI."""
 
+import os
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -62,6 +64,34 @@ def test_amg_falls_back_to_the_direct_solve(monkeypatch):
     x = solver.solve(A, b, rtol=1e-14)
     assert solver.fallbacks == 1
     assert rel_err(x, AbsorbingSolver("direct").solve(A, b)) < 1e-13
+
+
+def test_native_output_is_captured_and_counted(capfd):
+    """What compiled code prints (os.write to fd 1, or a buffered C printf) never reaches the terminal."""
+    import ctypes
+
+    print("before", flush=True)
+    with linalg.native_output_captured() as out:
+        os.write(1, b"zero diagonal encountered in Jacobi; ignored.\n")
+        ctypes.CDLL(None).printf(b"from C, still buffered\n")
+    print("after", flush=True)
+    assert capfd.readouterr().out == "before\nafter\n"
+    assert out.lines == 2 and "Jacobi" in out.text and "from C" in out.text
+
+
+def test_amg_prints_nothing_and_reports_what_pyamg_printed(capfd, monkeypatch):
+    A, b = grid_system(n=20)
+
+    def noisy_setup(self, Ar):  # pyamg's own kernels print like this when a diagonal is zero
+        os.write(1, b"Warning : zero diagonal encountered in Jacobi; ignored.\n" * 3)
+        original(self, Ar)
+
+    original = AbsorbingSolver._setup
+    monkeypatch.setattr(AbsorbingSolver, "_setup", noisy_setup)
+    solver = AbsorbingSolver("amg")
+    x = solver.solve(A, b, rtol=1e-12)
+    assert capfd.readouterr().out == ""
+    assert solver.stats().native_messages == 3 and rel_err(x, AbsorbingSolver("direct").solve(A, b)) < 1e-9
 
 
 def test_singular_and_trivial_systems():
