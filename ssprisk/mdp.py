@@ -26,6 +26,7 @@ two SSPs built from the same kernel through different constructors are identical
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
@@ -47,7 +48,32 @@ from .validation import (
     renormalized,
 )
 
-__all__ = ["SSP", "check_ssp"]
+__all__ = ["SSP", "AtomBucket", "BUCKET_MIN_PADDING", "check_ssp"]
+
+
+#: :attr:`SSP.atom_buckets` are used when the padded (K, S, A) layout holds at least this many
+#: times the slots that the pairs' atom widths need.
+BUCKET_MIN_PADDING = 2.0
+
+
+@dataclass(frozen=True)
+class AtomBucket:
+    """Pairs of similar atom width, trimmed to ``w`` atoms (see :attr:`SSP.atom_buckets`).
+
+    Attributes
+    ----------
+    pairs : ndarray of int, shape (n,)
+        Flat pair indices ``s * A + a``.
+    succT, probT : ndarray of shape (w, n)
+        Their first ``w`` successors and probabilities, atoms first.
+    tcostT : ndarray of shape (w, n) or None
+        Their outcome costs.
+    """
+
+    pairs: np.ndarray
+    succT: np.ndarray
+    probT: np.ndarray
+    tcostT: np.ndarray | None = None
 
 
 class SSP:
@@ -365,6 +391,50 @@ class SSP:
         probT = np.ascontiguousarray(np.moveaxis(self._prob, -1, 0))
         succT.flags.writeable = probT.flags.writeable = False
         return succT, probT
+
+    @cached_property
+    def atom_widths(self) -> np.ndarray:
+        """Read-only int array of shape (S, A): one past each pair's last positive-probability atom.
+
+        Atoms beyond it have probability 0 and never change a risk value, so the batched
+        kernels evaluate pairs of similar width together on trimmed arrays
+        (:func:`ssprisk.operators.kernel_values`). Computed once per SSP.
+        """
+        K = self.n_successors
+        pos = self._prob > 0
+        last = K - np.argmax(pos[..., ::-1], axis=-1)
+        widths = np.where(pos.any(axis=-1), last, 1).astype(np.int64)
+        widths.flags.writeable = False
+        return widths
+
+    @cached_property
+    def atom_buckets(self) -> tuple[AtomBucket, ...] | None:
+        r"""The pairs grouped by atom width, trimmed, for models with a variable number of successors.
+
+        Pairs whose :attr:`atom_widths` lie in :math:`(2^{j-1}, 2^j]` form one
+        :class:`AtomBucket` with their first :math:`\min(2^j, K)` atoms, so a batched operator
+        over all pairs gathers at most twice the real transitions instead of ``K * S * A``
+        slots (92x the transitions on the csma2_6 benchmark). None when the padded layout holds
+        less than :data:`BUCKET_MIN_PADDING` times the slots the widths need (rover grids): the
+        padded (K, S, A) arrays are then the fast path. Computed once per SSP.
+        """
+        widths = self.atom_widths.ravel()
+        K = self.n_successors
+        if K <= 2 or K * widths.size < BUCKET_MIN_PADDING * float(widths.sum()):
+            return None
+        succT, probT = self.atoms_first
+        succT, probT = succT.reshape(K, -1), probT.reshape(K, -1)
+        tcT = None if self.outcome_cost_first is None else self.outcome_cost_first.reshape(K, -1)
+        buckets, lo, width = [], 0, 1
+        while lo < K:
+            hi = min(width, K)
+            idx = np.flatnonzero((widths > lo) & (widths <= hi))
+            if idx.size:
+                tc = None if tcT is None else np.ascontiguousarray(tcT[:hi, idx])
+                trimmed = (np.ascontiguousarray(a[:hi, idx]) for a in (succT, probT))
+                buckets.append(AtomBucket(idx, *trimmed, tc))
+            lo, width = hi, 2 * width
+        return tuple(buckets)
 
     @cached_property
     def reverse_pairs(self) -> tuple[np.ndarray, np.ndarray]:

@@ -18,13 +18,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from .mdp import SSP, check_ssp
+from .mdp import BUCKET_MIN_PADDING, SSP, check_ssp
 from .risk import RiskMeasure, check_risk
 
 __all__ = [
     "SCREEN_MIN_PAIRS",
     "TIE_RTOL",
     "check_values",
+    "kernel_values",
+    "bucket_values",
     "risk_values",
     "q_values",
     "greedy",
@@ -57,6 +59,72 @@ def check_values(ssp: SSP, J, name: str = "J", *, nonneg: bool = False) -> np.nd
     return J
 
 
+def kernel_values(risk: RiskMeasure, vT: np.ndarray, probT: np.ndarray, widths: np.ndarray, warm=None):
+    r"""``risk.value_kernel(vT, probT, warm)``, with pairs bucketed by their atom width.
+
+    Models with a variable number of successors (PRISM's protocols: one choice with 64
+    successors, most with one or two) store every pair padded to the largest ``K``. Trailing
+    atoms of probability 0 never change a risk value (each kernel ignores them), so pairs whose
+    width lies in :math:`(2^{j-1}, 2^j]` are evaluated together on the first :math:`2^j`
+    atoms: the work is at most twice the number of real transitions instead of
+    ``K * pairs``. Without enough padding (:data:`BUCKET_MIN_PADDING`, e.g. rover grids) it is
+    one call.
+
+    Parameters
+    ----------
+    risk : RiskMeasure
+    vT, probT : ndarray of shape (K, ...)
+        Atoms first, as in :attr:`ssprisk.SSP.atoms_first`.
+    widths : ndarray of int, shape (...)
+        One past each pair's last positive atom (:attr:`ssprisk.SSP.atom_widths`).
+    warm : ndarray of shape (...), optional
+        The measure's restart points.
+
+    Returns
+    -------
+    (values, new_warm) : the kernel's pair, of shape (...) each (``new_warm`` may be None).
+    """
+    K = vT.shape[0]
+    if K <= 2 or widths.size == 0 or K * widths.size < BUCKET_MIN_PADDING * float(widths.sum()):
+        return risk.value_kernel(vT, probT, warm)
+    shape = vT.shape[1:]
+    vf, pf, wf = vT.reshape(K, -1), probT.reshape(K, -1), widths.reshape(-1)
+    warm_f = None if warm is None else warm.reshape(-1)
+    val = np.empty(wf.size)
+    out_warm = None
+    lo = 0
+    width = 1
+    while lo < K:
+        hi = min(width, K)
+        idx = np.flatnonzero((wf > lo) & (wf <= hi))
+        if idx.size:
+            v, w = risk.value_kernel(vf[:hi, idx], pf[:hi, idx], None if warm_f is None else warm_f[idx])
+            val[idx] = v
+            if w is not None:
+                if out_warm is None:
+                    out_warm = np.zeros(wf.size) if warm_f is None else warm_f.copy()
+                out_warm[idx] = w
+        lo, width = hi, 2 * width
+    return val.reshape(shape), None if out_warm is None else out_warm.reshape(shape)
+
+
+def bucket_values(ssp: SSP, risk: RiskMeasure, J: np.ndarray, warm=None, outcome_costs: bool = True) -> np.ndarray:
+    r""":math:`\sigma(J, s, T(\cdot\mid s, a))` for all pairs, bucket by bucket (:attr:`ssprisk.SSP.atom_buckets`).
+
+    Gathers only the trimmed atoms: the work is proportional to the transitions, not to
+    ``K * S * A``. Shape (n_states, n_actions); ``warm`` (same shape) is updated in place.
+    """
+    val = np.empty(ssp.n_states * ssp.n_actions)
+    warm_f = None if warm is None else warm.reshape(-1)
+    for b in ssp.atom_buckets:
+        vT = J[b.succT] if b.tcostT is None or not outcome_costs else J[b.succT] + b.tcostT
+        v, w = risk.value_kernel(vT, b.probT, None if warm_f is None else warm_f[b.pairs])
+        val[b.pairs] = v
+        if w is not None and warm_f is not None:
+            warm_f[b.pairs] = w
+    return val.reshape(ssp.n_states, ssp.n_actions)
+
+
 def risk_values(
     ssp: SSP, risk: RiskMeasure, J: np.ndarray, *, states=None, policy=None, warm=None, outcome_costs: bool = True
 ) -> np.ndarray:
@@ -84,15 +152,18 @@ def risk_values(
     """
     succT, probT = ssp.atoms_first
     tcT = ssp.outcome_cost_first if outcome_costs else None
+    widths = ssp.atom_widths
     if policy is not None:
         rows = np.arange(ssp.n_states)
-        succT, probT = succT[:, rows, policy], probT[:, rows, policy]
+        succT, probT, widths = succT[:, rows, policy], probT[:, rows, policy], widths[rows, policy]
         tcT = None if tcT is None else tcT[:, rows, policy]
     elif states is not None:
-        succT, probT = succT[:, states], probT[:, states]
+        succT, probT, widths = succT[:, states], probT[:, states], widths[states]
         tcT = None if tcT is None else tcT[:, states]
+    if policy is None and states is None and ssp.atom_buckets is not None:
+        return bucket_values(ssp, risk, J, warm, outcome_costs)
     vT = J[succT] if tcT is None else J[succT] + tcT  # the outcome's cost, then the value
-    val, w = risk.value_kernel(vT, probT, warm)
+    val, w = kernel_values(risk, vT, probT, widths, warm)
     if w is not None and warm is not None:
         warm[...] = w
     return val
@@ -140,6 +211,12 @@ def q_values(
     check_risk(risk)
     if not ssp.available.all():  # missing actions never count
         allowed = ssp.available if allowed is None else allowed & ssp.available
+    if ssp.atom_buckets is not None:  # variable successor counts: the trimmed buckets, no screening
+        Q = ssp.cost + bucket_values(ssp, risk, J, warm)
+        if allowed is not None:
+            Q = np.where(allowed, Q, np.inf)
+        Q[ssp.is_goal] = 0.0
+        return Q
     succT, probT = ssp.atoms_first
     vT = J[succT]  # (K, S, A): gathered once, contiguous for the batched kernels
     if ssp.outcome_cost_first is not None:
@@ -147,7 +224,7 @@ def q_values(
 
     def value(sel):
         at = (slice(None), *sel) if isinstance(sel, tuple) else (slice(None), sel)
-        val, w = risk.value_kernel(vT[at], probT[at], None if warm is None else warm[sel])
+        val, w = kernel_values(risk, vT[at], probT[at], ssp.atom_widths[sel], None if warm is None else warm[sel])
         if w is not None and warm is not None:
             warm[sel] = w
         return val

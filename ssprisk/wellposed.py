@@ -82,7 +82,7 @@ import numpy as np
 
 from .graph import Attractor, attractor, graph_escape, reachers, risk_escape, robust_attractor
 from .mdp import SSP, check_ssp
-from .operators import risk_values
+from .operators import kernel_values, risk_values
 from .risk import Expectation, RiskMeasure, check_risk
 
 __all__ = [
@@ -146,23 +146,35 @@ def check_assumption1(ssp: SSP) -> AssumptionCheck:
     return AssumptionCheck(holds=holds, tau=att.depth if holds else None, layers=att.layers, offending_states=off)
 
 
-def _indicator_risk(ssp: SSP, risk: RiskMeasure, k_max: int, *, policy=None, states=None) -> np.ndarray:
+def _indicator_risk(ssp: SSP, risk: RiskMeasure, k_max: int, *, policy=None, states=None, stop=None) -> np.ndarray:
     """``max_s u_k(s)`` for ``k = 0..k_max``: the nested risk of "not yet at the goal".
 
     With ``policy`` the recursion follows that policy; otherwise it maximizes over actions.
-    ``states`` restricts the max (and the recursion's support) to a mask.
+    ``states`` restricts the max (and the recursion's support) to a mask. With ``stop = (c_bar,
+    tau_min)`` the recursion ends early once no later ``k`` can give a smaller bound
+    ``k c_bar / (1 - u_k)``: every such bound is at least ``k c_bar``.
     """
     u = (~ssp.is_goal).astype(np.float64)
     mask = np.ones(ssp.n_states, bool) if states is None else states
     out = [float(u[mask].max()) if mask.any() else 0.0]
-    pol = None if policy is None else ssp.check_policy(policy)
-    for _ in range(k_max):
-        if pol is None:
+    if policy is not None:  # the policy's atoms, selected once
+        rows, pol = np.arange(ssp.n_states), ssp.check_policy(policy)
+        succT, probT = (a[:, rows, pol] for a in ssp.atoms_first)
+        widths = ssp.atom_widths[rows, pol]
+    best = np.inf
+    for k in range(1, k_max + 1):
+        if policy is None:
             u_new = np.where(ssp.available, risk_values(ssp, risk, u, outcome_costs=False), -np.inf).max(axis=1)
         else:
-            u_new = risk_values(ssp, risk, u, policy=pol, outcome_costs=False)
+            u_new = kernel_values(risk, u[succT], probT, widths)[0]
         u = np.where(ssp.is_goal, 0.0, u_new)
         out.append(float(u[mask].max()) if mask.any() else 0.0)
+        if stop is not None and k >= stop[1]:
+            c_bar = stop[0]
+            if out[-1] < 1.0:
+                best = min(best, k * c_bar / (1.0 - out[-1]))
+            if (k + 1) * c_bar >= best:
+                break
     return np.array(out)
 
 
@@ -412,6 +424,6 @@ def _finite_set(ssp: SSP, escape) -> tuple[Attractor, np.ndarray, np.ndarray]:
 def _robust_bound(ssp: SSP, risk: RiskMeasure, tau: int, tau_max, *, policy=None, F=None) -> tuple[float, float]:
     """The bound tau c_bar / (1 - u_bar_tau), minimized over tau in [tau, tau_max]; and its u_bar."""
     hi = int(tau_max) if tau_max is not None else 2 * tau + 10
-    u = _indicator_risk(ssp, risk, hi, policy=policy, states=F)
+    u = _indicator_risk(ssp, risk, hi, policy=policy, states=F, stop=(ssp.max_cost, max(tau, 1)))
     b, k, _ = _bound_from(u, ssp.max_cost, max(tau, 1))
     return b, float(u[k])

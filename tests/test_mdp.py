@@ -209,3 +209,32 @@ def test_check_ssp_names_the_argument():
         ssprisk.robust_certificate(random_ssp(4, seed=0), 0.3)
     with pytest.raises(TypeError, match=r"ssp must be an ssprisk\.SSP"):
         ssprisk.q_values(None, ssprisk.CVaR(0.3), np.zeros(3))
+
+
+def test_atom_widths_and_buckets_of_a_ragged_model():
+    """Pairs of very different successor counts: buckets trim the padding and cover every pair once."""
+    S, K = 6, 9
+    succ = np.tile(np.arange(K) % S, (S, 2, 1))
+    prob = np.zeros((S, 2, K))
+    succ[:, 0, 0] = np.minimum(np.arange(S) + 1, S - 1)
+    prob[:, 0, 0] = 1.0  # one successor: the next state
+    prob[:, 1, :] = 1.0 / K  # nine slots over six states: merged to six successors
+    prob[0, 1], succ[0, 1] = 0.0, 0
+    prob[0, 1, 0] = 1.0
+    succ[S - 1], prob[S - 1] = S - 1, 0.0  # the goal is absorbing
+    prob[S - 1, :, 0] = 1.0
+    cost = np.ones((S, 2))
+    cost[S - 1] = 0.0
+    ssp = ssprisk.SSP(succ, prob, cost, goal=S - 1, start=0)
+    w = ssp.atom_widths
+    assert w.shape == (S, 2) and np.array_equal(w, (ssp.prob > 0).sum(axis=-1))
+    assert ssp.n_successors == 6 and np.all(w[:, 0] == 1) and w[1, 1] == 6
+    buckets = ssp.atom_buckets
+    assert buckets is not None  # 6 slots per pair against ~2 needed on average
+    pairs = np.sort(np.concatenate([b.pairs for b in buckets]))
+    assert np.array_equal(pairs, np.arange(S * 2))
+    for b in buckets:
+        flat = b.pairs
+        assert np.all(ssp.atom_widths.ravel()[flat] <= b.succT.shape[0])
+        assert np.array_equal(b.succT, ssp.succ.reshape(S * 2, -1)[flat, : b.succT.shape[0]].T)
+    assert ssprisk.rover.RoverGrid(6, 6, seed=0).ssp.atom_buckets is None  # uniform K: padded fast path

@@ -443,3 +443,25 @@ def test_complex_values_are_rejected():
 @pytest.mark.parametrize("risk", [Expectation(), CVaR(0.3), EVaR(0.7), WorstCase(), MeanSemideviation(0.5)])
 def test_parse_risk_reads_back_every_display_name(risk):
     assert parse_risk(risk.name) == risk and parse_risk(risk.name.upper()) == risk
+
+
+# ----------------------------------------------------------------------------- bucketed kernels
+@pytest.mark.parametrize("risk", ALL_MEASURES, ids=lambda r: r.name)
+@pytest.mark.parametrize("seed", range(3))
+def test_bucketed_kernel_equals_the_padded_kernel(risk, seed):
+    """Pairs evaluated in width buckets on trimmed atoms give the padded kernel's values."""
+    from ssprisk.operators import kernel_values
+
+    rng = np.random.default_rng(seed)
+    K, n = 40, 600
+    widths = np.where(rng.random(n) < 0.8, rng.integers(1, 4, n), rng.integers(1, K + 1, n))
+    p = rng.random((n, K)) * (np.arange(K) < widths[:, None])
+    p[np.arange(n), widths - 1] += 0.1  # the last atom of each width is positive
+    p /= p.sum(axis=1, keepdims=True)
+    v = rng.random((n, K)) * 100 * (p > 0)
+    vT, pT = np.ascontiguousarray(v.T), np.ascontiguousarray(p.T)
+    assert K * n >= 2 * widths.sum()  # enough padding that the buckets are used
+    ref, _ = risk.value_kernel(vT, pT)
+    got, _ = kernel_values(risk, vT, pT, widths)
+    assert np.allclose(got, ref, rtol=1e-12, atol=1e-12)
+    assert np.allclose(got, risk.value(v, p), rtol=1e-12, atol=1e-12)

@@ -189,3 +189,31 @@ def test_bounds_hold_on_rover_grids(size):
     t = ssprisk.bound_table({"g": paper_grid(*size).ssp}, PAPER_RISKS)
     assert t.finite.all() and t.robust_holds.all()
     assert t.loc[t.risk == "E", "prop2_holds"].item()
+
+
+def _scan_bound(ssp, risk, tau, policy=None):
+    """min over k in [tau, 2 tau + 10] of k c_bar / (1 - max_s u_k(s)), by the plain recursion."""
+    from ssprisk.operators import risk_values
+
+    u, best = (~ssp.is_goal).astype(float), np.inf
+    for k in range(1, 2 * tau + 11):
+        if policy is None:
+            r = np.where(ssp.available, risk_values(ssp, risk, u, outcome_costs=False), -np.inf).max(axis=1)
+        else:
+            r = risk_values(ssp, risk, u, policy=policy, outcome_costs=False)
+        u = np.where(ssp.is_goal, 0.0, r)
+        if k >= max(tau, 1) and u.max() < 1:
+            best = min(best, k * ssp.max_cost / (1 - u.max()))
+    return best
+
+
+@pytest.mark.parametrize("risk", [Expectation(), CVaR(0.7), EVaR(0.7)], ids=lambda r: r.name)
+@pytest.mark.parametrize("seed", range(3))
+def test_early_stop_of_the_bound_scan_gives_the_full_scans_bound(risk, seed):
+    """The scan stops once k c_bar exceeds the best bound: no later k can do better."""
+    ssp = random_ssp(25, 3, 4, seed=seed)
+    c = robust_certificate(ssp, risk)
+    assert c.finite
+    by_policy = _scan_bound(ssp, risk, c.tau, policy=np.where(c.policy >= 0, c.policy, 0))
+    expected = min(by_policy, _scan_bound(ssp, risk, c.tau)) if c.all_policies_finite else by_policy
+    assert c.bound == pytest.approx(expected, rel=1e-12)
