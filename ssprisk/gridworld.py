@@ -158,8 +158,11 @@ def grid_model(
     S = M * N
     T = step_targets(M, N)
     W = slip_kernel(T, obstacles, slip, slip_model)
-    succ = np.broadcast_to(T[:, None, :], (S, 4, 4)).copy()
-    prob = W.copy()
+    # directions in the order of their index offsets (S, W, E, N): the rows of interior cells
+    # are then canonical already and the SSP constructor does not sort them
+    order = np.argsort(_MOVES[:, 0] * N + _MOVES[:, 1], kind="stable")
+    succ = np.broadcast_to(T[:, None, order], (S, 4, 4)).copy()
+    prob = W[..., order]
     c_free, c_obs = costs
     cost = np.where(obstacles, c_obs if obstacle_mode == "passable" else collision_cost, c_free).astype(float)
     outcome = None

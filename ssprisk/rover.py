@@ -275,7 +275,9 @@ class RoverGrid:
         return bool(reachers(T, np.ones(T.shape), ~blocked, goal)[self.start_state])
 
     def _random_layout(self, n_obs: int, n_unc: int, rng: np.random.Generator):
-        cells = np.setdiff1d(np.arange(self.n_states), [self.start_state, self.goal_state])
+        free = np.ones(self.n_states, dtype=bool)
+        free[[self.start_state, self.goal_state]] = False
+        cells = np.flatnonzero(free)  # sorted, as np.setdiff1d gives them (the layouts depend on it)
         for _ in range(_MAX_LAYOUT_TRIES):
             pick = rng.permutation(cells)[:n_obs]
             blocked = np.zeros(self.n_states, dtype=bool)

@@ -65,11 +65,40 @@ def canonicalize(succ: np.ndarray, prob: np.ndarray, n_states: int, tcost: np.nd
     Rows are sorted by successor index (then by outcome cost); zero-probability padding goes
     last and points at the row's own state. With outcome costs ``tcost`` two slots are the same
     outcome only if both the successor and the cost agree. Returns ``(succ, prob, tcost)``.
+
+    Rows that are canonical already (successors strictly increasing, padding last: every
+    interior cell of a grid world whose moves are listed in index order) are left as they
+    are; only the others are sorted and merged. On a 1000x1000 rover grid that is 0.4% of
+    the rows, and the sort was 2.5 of the 4 s the grid took to build.
     """
     S, _A, K = succ.shape
     own = np.broadcast_to(np.arange(S)[:, None, None], succ.shape)
-    key = np.where(prob > 0, succ, n_states)  # padding sorts last
-    tc = np.zeros(succ.shape) if tcost is None else np.where(prob > 0, tcost, 0.0)
+    positive = prob > 0
+    key = np.where(positive, succ, n_states)  # padding sorts last
+    tc = None if tcost is None else np.where(positive, tcost, 0.0)
+    if K > 1:
+        ordered = np.all((key[..., 1:] > key[..., :-1]) | (key[..., 1:] == n_states), axis=-1)
+        if not ordered.all():
+            todo = ~ordered
+            prob = np.array(prob, dtype=np.float64)
+            sub_tc = np.zeros(key[todo].shape) if tc is None else tc[todo]
+            key[todo], prob[todo], sub_tc = _sort_and_merge(key[todo], prob[todo], sub_tc, n_states, tcost)
+            if tc is not None:
+                tc[todo] = sub_tc
+            positive = prob > 0
+    k_used = max(1, int(positive.sum(axis=-1).max()) if prob.size else 1)
+    key, prob = key[..., :k_used], prob[..., :k_used]
+    pad = key >= n_states
+    succ = np.where(pad, own[..., :k_used], key)
+    prob = np.where(pad, 0.0, prob)
+    idx_dtype = np.int32 if n_states < 2**31 - 1 else np.int64
+    succ, prob = np.ascontiguousarray(succ, dtype=idx_dtype), np.ascontiguousarray(prob, dtype=np.float64)
+    return succ, prob, (None if tc is None else np.ascontiguousarray(np.where(pad, 0.0, tc[..., :k_used])))
+
+
+def _sort_and_merge(key: np.ndarray, prob: np.ndarray, tc: np.ndarray, n_states: int, tcost) -> tuple:
+    """:func:`canonicalize` on rows of shape (n, K): sort by (successor, cost), merge equal outcomes."""
+    K = key.shape[-1]
 
     def reorder(order):
         return (np.take_along_axis(a, order, axis=-1) for a in (key, prob, tc))
@@ -77,26 +106,18 @@ def canonicalize(succ: np.ndarray, prob: np.ndarray, n_states: int, tcost: np.nd
     if tcost is not None:  # lexicographic (successor, cost): a stable sort by cost first
         key, prob, tc = reorder(np.argsort(tc, axis=-1, kind="stable"))
     key, prob, tc = reorder(np.argsort(key, axis=-1, kind="stable"))
-    if K > 1:
-        # Merge runs of equal outcomes into their first slot.
-        dup = np.zeros(key.shape, dtype=bool)
-        dup[..., 1:] = (key[..., 1:] == key[..., :-1]) & (key[..., 1:] < n_states) & (tc[..., 1:] == tc[..., :-1])
-        if dup.any():
-            # Accumulate each run of equal outcomes into its first slot, back to front.
-            prob = prob.copy()
-            for k in range(K - 1, 0, -1):
-                prob[..., k - 1] += np.where(dup[..., k], prob[..., k], 0.0)
-            prob = np.where(dup, 0.0, prob)
-            key = np.where(dup, n_states, key)
-            key, prob, tc = reorder(np.argsort(key, axis=-1, kind="stable"))
-    k_used = max(1, int((prob > 0).sum(axis=-1).max()) if prob.size else 1)
-    key, prob, tc = key[..., :k_used], prob[..., :k_used], tc[..., :k_used]
-    pad = key >= n_states
-    succ = np.where(pad, own[..., :k_used], key)
-    prob = np.where(pad, 0.0, prob)
-    idx_dtype = np.int32 if n_states < 2**31 - 1 else np.int64
-    succ, prob = np.ascontiguousarray(succ, dtype=idx_dtype), np.ascontiguousarray(prob, dtype=np.float64)
-    return succ, prob, (None if tcost is None else np.ascontiguousarray(np.where(pad, 0.0, tc)))
+    # Merge runs of equal outcomes into their first slot.
+    dup = np.zeros(key.shape, dtype=bool)
+    dup[..., 1:] = (key[..., 1:] == key[..., :-1]) & (key[..., 1:] < n_states) & (tc[..., 1:] == tc[..., :-1])
+    if dup.any():
+        # Accumulate each run of equal outcomes into its first slot, back to front.
+        prob = prob.copy()
+        for k in range(K - 1, 0, -1):
+            prob[..., k - 1] += np.where(dup[..., k], prob[..., k], 0.0)
+        prob = np.where(dup, 0.0, prob)
+        key = np.where(dup, n_states, key)
+        key, prob, tc = reorder(np.argsort(key, axis=-1, kind="stable"))
+    return key, prob, tc
 
 
 def as_real_array(x, name: str) -> np.ndarray:

@@ -238,3 +238,28 @@ def test_atom_widths_and_buckets_of_a_ragged_model():
         assert np.all(ssp.atom_widths.ravel()[flat] <= b.succT.shape[0])
         assert np.array_equal(b.succT, ssp.succ.reshape(S * 2, -1)[flat, : b.succT.shape[0]].T)
     assert ssprisk.rover.RoverGrid(6, 6, seed=0).ssp.atom_buckets is None  # uniform K: padded fast path
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_canonical_form_does_not_depend_on_the_slot_order(seed):
+    """Rows already in order skip the sort; any slot order gives the same canonical arrays."""
+    from ssprisk.validation import canonicalize
+
+    rng = np.random.default_rng(seed)
+    S, A, K = 40, 3, 6
+    succ = rng.integers(0, S, (S, A, K))
+    succ[: S // 2] = np.sort(rng.choice(S, (S // 2, A, K)), axis=-1)  # some rows sorted, maybe with repeats
+    prob = rng.integers(0, 3, (S, A, K)).astype(float)  # zeros (padding) among small integer weights
+    prob[..., 0] += 1
+    prob /= prob.sum(axis=-1, keepdims=True)
+    tcost = rng.integers(0, 2, (S, A, K)).astype(float)
+    for tc in (None, tcost):
+        ref = canonicalize(succ, prob, S, tc)
+        perm = rng.permutation(K)
+        got = canonicalize(succ[..., perm], prob[..., perm], S, None if tc is None else tc[..., perm])
+        for r, g in zip(ref, got, strict=True):
+            assert (r is None and g is None) or np.allclose(r, g, rtol=1e-14, atol=0)
+        s2, p2, _ = ref
+        assert np.allclose(p2.sum(axis=-1), 1.0)
+        key = np.where(p2 > 0, s2, S)
+        assert np.all(np.diff(key, axis=-1) >= 0)  # sorted, padding last
