@@ -1,0 +1,168 @@
+"""ssprisk against Storm on the risk-neutral SSP ``Rmin=? [F goal]``, on the same matrices.
+
+Each model is built once by Storm (stormpy, the ``[storm]`` extra); ssprisk reads that very
+model (:func:`ssprisk.io.from_storm`, or :func:`ssprisk.io.to_drn` for the rover grids, which
+Storm then reads back), so both tools solve the same transition matrix. Timed in the same
+process, best of ``--repeat`` runs (one run above a second):
+
+* ``ours``: ``ssprisk.solve(ssp, Expectation(), on_failure="return")``, everything included
+  (validation, the robust certificate, Newton, the a-posteriori bound);
+* Storm's sound methods at relative precision 1e-12: ``topological`` (its default method with
+  ``force_soundness``: an SCC decomposition, each SCC solved in topological order) and
+  ``sound_vi`` (sound value iteration). Left out: optimistic value iteration (on consensus
+  coin2 K=64 it did not terminate in 9 minutes) and policy iteration (157 s on the 300x300
+  rover against 0.93 s for topological, and slower than topological on every model tried).
+  ``storm_best`` is the fastest of them; ``ratio = ours / storm_best``.
+
+``agreement`` is the largest relative difference :math:`|J - J_{Storm}|/\\max(1, |J_{Storm}|)`
+against Storm's topological result over the states both call finite; ``inf_mismatch`` counts
+states where one tool says infinite and the other does not. ``status`` is ours: the zero-cost
+actions of csma, wlan and firewire leave our a-posteriori bound without a cost scale, so those
+answers are ``optimal_inaccurate`` (uncertified), although they agree with Storm.
+
+Models: the rover grids and the PRISM programs shipped with stormpy. With ``--suite DIR`` (a
+checkout of https://github.com/prismmodelchecker/prism-benchmarks) the benchmark-suite MDPs
+of the consensus, csma, firewire and wlan families are added, with the suite's own properties
+(``models/mdps/<family>/*_min.pctl``). The zeroconf family is not included: its programs have
+no reward structure, so there is no ``Rmin`` to compare.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import stormpy
+import stormpy.examples.files as files
+
+from ssprisk import Expectation, solve
+from ssprisk.io import from_storm, to_drn
+from ssprisk.rover import RoverGrid
+
+from .common import write
+
+EXAMPLES = Path(files.prism_mdp_coin_2_2).parent
+
+# name, family, file (in the stormpy examples, or "suite:<path>"), constants, reward, target
+PRISM = [
+    ("coin2 K=16", "consensus", "coin2.nm", "K=16", "steps", "finished"),
+    ("coin2 K=64", "consensus", "coin2.nm", "K=64", "steps", "finished"),
+    ("csma2_2", "csma", "csma2_2.nm", "", "time", "all_delivered"),
+    ("firewire delay=3", "firewire", "firewire.nm", "delay=3,fast=0.5", "time", "elected"),
+    ("leader4", "leader", "leader4.nm", "", "rounds", "elected"),
+]
+SUITE = [
+    ("coin4 K=2", "consensus", "suite:consensus/coin4.nm", "K=2", "steps", "finished"),
+    ("coin4 K=4", "consensus", "suite:consensus/coin4.nm", "K=4", "steps", "finished"),
+    ("csma2_4", "csma", "suite:csma/csma2_4.nm", "", "time", "all_delivered"),
+    ("csma2_6", "csma", "suite:csma/csma2_6.nm", "", "time", "all_delivered"),
+    ("csma3_2", "csma", "suite:csma/csma3_2.nm", "", "time", "all_delivered"),
+    ("firewire delay=36", "firewire", "suite:firewire/firewire.nm", "delay=36", "time", "done"),
+    ("firewire_abst delay=3", "firewire", "suite:firewire_abst/firewire_abst.nm", "delay=3", "time", "done"),
+    ("wlan1", "wlan", "suite:wlan/wlan1.nm", "COL=0", "time", "s1=12 & s2=12"),
+    ("wlan2", "wlan", "suite:wlan/wlan2.nm", "COL=0", "time", "s1=12 & s2=12"),
+]
+QUICK = [PRISM[0]]
+
+STORM_METHODS = {
+    "topological": ("TOPOLOGICAL", True),
+    "sound_vi": ("SOUND_VALUE_ITERATION", True),
+}
+
+
+def environment(method: str) -> stormpy.Environment:
+    """Storm's solver environment for one of :data:`STORM_METHODS`, relative precision 1e-12."""
+    name, sound = STORM_METHODS[method]
+    env = stormpy.Environment()
+    mm = env.solver().min_max()
+    mm.method = getattr(type(mm.method), name)
+    mm.precision = stormpy.Rational(1e-12)
+    mm.relative_termination_criterion = True
+    env.solver().force_soundness = sound
+    return env
+
+
+def timed(fn, repeat: int):
+    best, out = np.inf, None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+        if best > 1.0:
+            break
+    return best, out
+
+
+def prism_model(path: Path, constants: str, reward: str, target: str):
+    """(Storm model, property, target label) for ``R{reward}min=? [F target]``."""
+    prog = stormpy.parse_prism_program(str(path))
+    if constants:
+        prog, _ = stormpy.instantiate_constants(prog, constants)
+    label = prog.has_label(target)
+    goal = f'"{target}"' if label else target
+    prop = stormpy.parse_properties(f'R{{"{reward}"}}min=? [F {goal}]', prog)[0]
+    model = stormpy.build_model(prog, [prop])
+    if not label:  # Storm names the label of an expression after the expression
+        known = {lab.name for lab in prog.labels} | {"init", "deadlock"}
+        (target,) = sorted(set(model.labeling.get_labels()) - known)
+    return model, prop, target
+
+
+def rover_model(side: int, tmp: Path):
+    ssp = RoverGrid(side, side, seed=1).ssp
+    model = stormpy.build_model_from_drn(str(to_drn(ssp, tmp / f"rover{side}.drn")))
+    prop = stormpy.parse_properties('R{"cost"}min=? [F "goal"]')[0]
+    return model, prop, "goal", ssp
+
+
+def compare(name: str, family: str, model, prop, ssp, constants: str, repeat: int) -> dict:
+    t_ours, sol = timed(lambda: solve(ssp, Expectation(), on_failure="return"), repeat)
+    row = {"model": name, "family": family, "constants": constants, "states": model.nr_states,
+           "transitions": model.nr_transitions, "ours": t_ours, "status": sol.status}  # fmt: skip
+    ref = None
+    for method in STORM_METHODS:
+        env = environment(method)
+        t, res = timed(lambda env=env: stormpy.model_checking(model, prop, environment=env), repeat)
+        row[method] = t
+        if ref is None:
+            ref = np.array(res.get_value_vector())
+    row["storm_best"] = min(row[m] for m in STORM_METHODS)
+    row["ratio"] = row["ours"] / row["storm_best"]
+    fin = np.isfinite(ref) & np.isfinite(sol.J)
+    row["agreement"] = float(np.max(np.abs(sol.J[fin] - ref[fin]) / np.maximum(1.0, np.abs(ref[fin])), initial=0.0))
+    row["inf_mismatch"] = int((np.isinf(ref) != np.isinf(sol.J)).sum())
+    return row
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="one small PRISM model and a 20x20 rover (a smoke test)")
+    p.add_argument("--suite", help="a checkout of prismmodelchecker/prism-benchmarks: add its MDPs")
+    p.add_argument("--rover", default="100,300", help="rover sides, comma-separated (default 100,300)")
+    p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--out", default=str(Path(__file__).parent / "out"))
+    args = p.parse_args()
+    cases = QUICK if args.quick else PRISM + (SUITE if args.suite else [])
+    sides = [20] if args.quick else [int(s) for s in args.rover.split(",") if s]
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for side in sides:
+            model, prop, _, ssp = rover_model(side, Path(tmp))
+            rows.append(compare(f"rover {side}x{side}", "rover", model, prop, ssp, "seed=1", args.repeat))
+            print(rows[-1], flush=True)
+    for name, family, file, constants, reward, target in cases:
+        path = Path(args.suite) / "models" / "mdps" / file[6:] if file.startswith("suite:") else EXAMPLES / file
+        model, prop, label = prism_model(path, constants, reward, target)
+        ssp = from_storm(model, reward=reward, target=label)
+        rows.append(compare(name, family, model, prop, ssp, constants, args.repeat))
+        print(rows[-1], flush=True)
+    df = pd.DataFrame(rows)
+    write(df, args.out, "storm", title="ssprisk vs Storm, Rmin=? [F goal] (seconds; ratio = ours / storm_best)")
+
+
+if __name__ == "__main__":
+    main()
