@@ -17,10 +17,10 @@ import numpy as np
 
 from .errors import ConvergenceError, IllPosedError
 from .evaluation import IterationRecord, SolveContext, evaluate, ill_posed_solution, make_context
-from .graph import attractor, risk_escape
+from .graph import attractor, reachers, risk_escape
 from .mdp import SSP, check_ssp
 from .operators import check_values, q_values
-from .risk import RiskMeasure, check_risk
+from .risk import Expectation, RiskMeasure, check_risk
 from .settings import EvaluateSettings
 from .solution import Solution, SolverStats
 from .status import CONVERGED, ILL_POSED, MAX_ITER, OPTIMAL, OPTIMAL_INACCURATE, OVERFLOW, is_converged
@@ -209,6 +209,10 @@ def _horizon_bound(ctx: SolveContext, Jh, policy, rho: float, e: float, optimize
 def _robustly_proper(ctx: SolveContext, policy: np.ndarray) -> bool:
     """Whether the policy reaches the goal under every kernel of the envelope, from every finite state."""
     ssp = ctx.ssp
+    if isinstance(ctx.risk, Expectation):
+        # the envelope is {p}: robustly proper is proper, plain reachability in the policy's graph
+        succ, prob = ssp.policy_kernel(policy)
+        return bool(np.all(reachers(succ, prob, np.ones(ssp.n_states, bool), ssp.is_goal)[ctx.unknown]))
     only = np.zeros((ssp.n_states, ssp.n_actions), bool)
     only[np.arange(ssp.n_states), policy] = True
     att = attractor(ssp, risk_escape(ssp, ctx.risk), mode="some", allowed=only)

@@ -403,3 +403,34 @@ def test_outcome_costs_in_policy_evaluation_and_the_robust_bound(risk):
     assert a.converged and rel_err(a.J, b.J[:S]) < 1e-9
     cert = ssprisk.robust_certificate(direct, risk)
     assert cert.finite and a.J.max() <= cert.bound * (1 + 1e-9)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_properness_of_a_policy_under_e_is_reachability_in_its_graph(seed):
+    """The expectation's shortcut (one BFS) agrees with the robust attractor restricted to the policy."""
+    from ssprisk.certification import _robustly_proper
+    from ssprisk.graph import attractor, risk_escape
+
+    rng = np.random.default_rng(seed)
+    S = 40  # action 0 moves on to s + 1 (proper); actions 1, 2 jump back with some probability
+    succ = np.stack([np.minimum(np.arange(S) + 1, S - 1)[:, None].repeat(2, 1)] * 3, axis=1)
+    succ[:, 1:, 1] = rng.integers(0, S, (S, 2))
+    prob = np.zeros((S, 3, 2))
+    prob[:, 0, 0] = 1.0
+    prob[:, 1:, 0] = rng.uniform(0.0, 0.5, (S, 2)) * (rng.random((S, 2)) < 0.7)
+    prob[:, 1:, 1] = 1.0 - prob[:, 1:, 0]
+    succ[S - 1], prob[S - 1] = S - 1, np.array([1.0, 0.0])
+    cost = np.ones((S, 3))
+    cost[S - 1] = 0.0
+    ssp = SSP(succ, prob, cost, goal=S - 1, start=0)
+    ctx = make_context(ssp, ssprisk.Expectation(), check_wellposed=False, on_failure="return")
+    seen = set()
+    for _ in range(30):
+        pol = np.where(rng.random(S) < rng.random(), rng.integers(1, 3, S), 0)
+        only = np.zeros((ssp.n_states, 3), bool)
+        only[np.arange(ssp.n_states), pol] = True
+        att = attractor(ssp, risk_escape(ssp, ssprisk.Expectation()), mode="some", allowed=only)
+        expected = bool(np.all(att.layer_of[ctx.unknown] >= 0))
+        assert _robustly_proper(ctx, pol) == expected
+        seen.add(expected)
+    assert seen == {True, False}  # both verdicts occur
