@@ -1,9 +1,11 @@
 """ssprisk against Storm on the risk-neutral SSP ``Rmin=? [F goal]``, on the same matrices.
 
-Each model is built once by Storm (stormpy, the ``[storm]`` extra); ssprisk reads that very
-model (:func:`ssprisk.io.from_storm`, or :func:`ssprisk.io.to_drn` for the rover grids, which
-Storm then reads back), so both tools solve the same transition matrix. Timed in the same
-process, best of ``--repeat`` runs (one run above a second):
+Each model is built by Storm (stormpy, the ``[storm]`` extra); ssprisk reads that very model
+(:func:`ssprisk.io.from_storm`, or :func:`ssprisk.io.to_drn` for the rover grids, which Storm
+then reads back), so both tools solve the same transition matrix. Timed in the same run, best
+of ``--repeat`` runs (one run above a second); each Storm method runs in a subprocess of its
+own, which builds the model again and times only the model checking, so that a method that
+does not terminate costs at most ``--timeout`` (recorded as ``inf``):
 
 * ``ours``: ``ssprisk.solve(ssp, Expectation(), on_failure="return")``, everything included
   (validation, the robust certificate, Newton, the a-posteriori bound);
@@ -16,7 +18,8 @@ process, best of ``--repeat`` runs (one run above a second):
 
 ``agreement`` is the largest relative difference :math:`|J - J_{Storm}|/\\max(1, |J_{Storm}|)`
 against Storm's topological result over the states both call finite; ``inf_mismatch`` counts
-states where one tool says infinite and the other does not. ``status`` is ours: the zero-cost
+states where one tool says infinite and the other does not; ``transitions`` counts the
+positive-probability entries of ssprisk's SSP (goal rows included). ``status`` is ours: the zero-cost
 actions of csma, wlan and firewire leave our a-posteriori bound without a cost scale, so those
 answers are ``optimal_inaccurate`` (uncertified), although they agree with Storm.
 
@@ -30,6 +33,9 @@ no reward structure, so there is no ``Rmin`` to compare.
 from __future__ import annotations
 
 import argparse
+import json
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -113,25 +119,57 @@ def prism_model(path: Path, constants: str, reward: str, target: str):
 
 
 def rover_model(side: int, tmp: Path):
+    """(DRN file, SSP) of the seeded rover grid: Storm reads the very matrices ssprisk solves."""
     ssp = RoverGrid(side, side, seed=1).ssp
-    model = stormpy.build_model_from_drn(str(to_drn(ssp, tmp / f"rover{side}.drn")))
-    prop = stormpy.parse_properties('R{"cost"}min=? [F "goal"]')[0]
-    return model, prop, "goal", ssp
+    return to_drn(ssp, tmp / f"rover{side}.drn"), ssp
 
 
-def compare(name: str, family: str, model, prop, ssp, constants: str, repeat: int) -> dict:
-    t_ours, sol = timed(lambda: solve(ssp, Expectation(), on_failure="return"), repeat)
-    row = {"model": name, "family": family, "constants": constants, "states": model.nr_states,
-           "transitions": model.nr_transitions, "ours": t_ours, "status": sol.status}  # fmt: skip
+def storm_model(source: dict):
+    """(Storm model, property) from a source: ``{"drn": path}`` or a PRISM case's fields."""
+    if "drn" in source:
+        return stormpy.build_model_from_drn(source["drn"]), stormpy.parse_properties('R{"cost"}min=? [F "goal"]')[0]
+    model, prop, _ = prism_model(Path(source["path"]), source["constants"], source["reward"], source["target"])
+    return model, prop
+
+
+def storm_child(spec: str) -> None:
+    """Run in a subprocess: time one Storm method on one model, save its values."""
+    job = json.loads(spec)
+    model, prop = storm_model(job["source"])
+    env = environment(job["method"])
+    t, res = timed(lambda: stormpy.model_checking(model, prop, environment=env), job["repeat"])
+    np.save(job["values"], np.array(res.get_value_vector()))
+    print(json.dumps({"seconds": t}))
+
+
+def storm_time(source: dict, method: str, repeat: int, timeout: float, tmp: Path):
+    """(seconds, values) of one Storm method, in a subprocess so that a method that does not
+    terminate (Storm cannot be interrupted from Python) costs at most ``timeout``: (inf, None)."""
+    values = tmp / f"{method}.npy"
+    job = json.dumps({"source": source, "method": method, "repeat": repeat, "values": str(values)})
+    cmd = [sys.executable, "-m", "benchmarks.storm", "--child", job]
+    try:
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=Path(__file__).parent.parent)
+    except subprocess.TimeoutExpired:
+        return np.inf, None
+    if res.returncode != 0:
+        raise RuntimeError(res.stderr[-2000:])
+    return json.loads(res.stdout.strip().splitlines()[-1])["seconds"], np.load(values)
+
+
+def compare(name: str, family: str, source: dict, ssp, constants: str, args, tmp: Path) -> dict:
+    t_ours, sol = timed(lambda: solve(ssp, Expectation(), on_failure="return"), args.repeat)
+    row = {"model": name, "family": family, "constants": constants, "states": ssp.n_states,
+           "transitions": int((ssp.prob > 0).sum()), "ours": t_ours, "status": sol.status}  # fmt: skip
     ref = None
     for method in STORM_METHODS:
-        env = environment(method)
-        t, res = timed(lambda env=env: stormpy.model_checking(model, prop, environment=env), repeat)
-        row[method] = t
-        if ref is None:
-            ref = np.array(res.get_value_vector())
+        row[method], values = storm_time(source, method, args.repeat, args.timeout, tmp)
+        ref = values if ref is None else ref
     row["storm_best"] = min(row[m] for m in STORM_METHODS)
     row["ratio"] = row["ours"] / row["storm_best"]
+    if ref is None:  # Storm's reference method timed out
+        row["agreement"], row["inf_mismatch"] = np.nan, -1
+        return row
     fin = np.isfinite(ref) & np.isfinite(sol.J)
     row["agreement"] = float(np.max(np.abs(sol.J[fin] - ref[fin]) / np.maximum(1.0, np.abs(ref[fin])), initial=0.0))
     row["inf_mismatch"] = int((np.isinf(ref) != np.isinf(sol.J)).sum())
@@ -144,22 +182,28 @@ def main():
     p.add_argument("--suite", help="a checkout of prismmodelchecker/prism-benchmarks: add its MDPs")
     p.add_argument("--rover", default="100,300", help="rover sides, comma-separated (default 100,300)")
     p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--timeout", type=float, default=300.0, help="seconds per Storm method and model (default 300)")
     p.add_argument("--out", default=str(Path(__file__).parent / "out"))
+    p.add_argument("--child", help=argparse.SUPPRESS)
     args = p.parse_args()
+    if args.child:
+        return storm_child(args.child)
     cases = QUICK if args.quick else PRISM + (SUITE if args.suite else [])
     sides = [20] if args.quick else [int(s) for s in args.rover.split(",") if s]
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
         for side in sides:
-            model, prop, _, ssp = rover_model(side, Path(tmp))
-            rows.append(compare(f"rover {side}x{side}", "rover", model, prop, ssp, "seed=1", args.repeat))
+            drn, ssp = rover_model(side, tmp)
+            rows.append(compare(f"rover {side}x{side}", "rover", {"drn": str(drn)}, ssp, "seed=1", args, tmp))
             print(rows[-1], flush=True)
-    for name, family, file, constants, reward, target in cases:
-        path = Path(args.suite) / "models" / "mdps" / file[6:] if file.startswith("suite:") else EXAMPLES / file
-        model, prop, label = prism_model(path, constants, reward, target)
-        ssp = from_storm(model, reward=reward, target=label)
-        rows.append(compare(name, family, model, prop, ssp, constants, args.repeat))
-        print(rows[-1], flush=True)
+        for name, family, file, constants, reward, target in cases:
+            path = Path(args.suite) / "models" / "mdps" / file[6:] if file.startswith("suite:") else EXAMPLES / file
+            model, _, label = prism_model(path, constants, reward, target)
+            ssp = from_storm(model, reward=reward, target=label)
+            source = {"path": str(path), "constants": constants, "reward": reward, "target": target}
+            rows.append(compare(name, family, source, ssp, constants, args, tmp))
+            print(rows[-1], flush=True)
     df = pd.DataFrame(rows)
     write(df, args.out, "storm", title="ssprisk vs Storm, Rmin=? [F goal] (seconds; ratio = ours / storm_best)")
 

@@ -9,7 +9,10 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.mark.parametrize("name", ["risk_kernels", "solvers", "paper_sizes", "monte_carlo", "scaling", "sweep", "storm"])
+BENCHMARKS = ["risk_kernels", "solvers", "paper_sizes", "monte_carlo", "scaling", "sweep", "storm", "certificate"]
+
+
+@pytest.mark.parametrize("name", BENCHMARKS)
 def test_quick_mode_runs(name, tmp_path):
     res = subprocess.run(
         [sys.executable, "-m", f"benchmarks.{name}", "--quick", "--out", str(tmp_path)],
