@@ -156,6 +156,8 @@ def restricted_system(succ: np.ndarray, weight: np.ndarray, unknown: np.ndarray)
     col = pos[succ[idx]]
     w = weight[idx]
     inside = (col >= 0) & (w != 0)
+    if K > 2 and 2 * int(np.count_nonzero(inside)) < inside.size:
+        return idx, _ragged_system(col, w, inside)
     # dropped successors become zeros added to the diagonal, so every row has K + 1 entries
     indices = np.concatenate([own, np.where(inside, col, own)], axis=1)
     data = np.concatenate([np.ones((n, 1)), np.where(inside, -w, 0.0)], axis=1)
@@ -163,6 +165,23 @@ def restricted_system(succ: np.ndarray, weight: np.ndarray, unknown: np.ndarray)
     A = sp.csr_array((data.ravel(), indices.ravel(), indptr), shape=(n, n))
     A.sum_duplicates()
     return idx, A
+
+
+def _ragged_system(col: np.ndarray, w: np.ndarray, inside: np.ndarray) -> sp.csr_array:
+    """:func:`restricted_system`'s matrix when most slots are padding (PRISM models): each row is
+    its diagonal and its ``inside`` entries only, so the work after the mask is O(transitions)."""
+    n = col.shape[0]
+    r, c = np.nonzero(inside)
+    counts = np.bincount(r, minlength=n)
+    indptr = np.concatenate([[0], np.cumsum(counts + 1)])
+    indices = np.empty(indptr[-1], dtype=np.int64)
+    data = np.empty(indptr[-1])
+    indices[indptr[:-1]], data[indptr[:-1]] = np.arange(n), 1.0
+    at = np.arange(r.size) + r + 1  # the k-th entry of row r follows r + 1 diagonals
+    indices[at], data[at] = col[r, c], -w[r, c]
+    A = sp.csr_array((data, indices, indptr), shape=(n, n))
+    A.sum_duplicates()
+    return A
 
 
 def structural_symmetry(succ: np.ndarray, weight: np.ndarray) -> float:

@@ -405,10 +405,11 @@ def test_outcome_costs_in_policy_evaluation_and_the_robust_bound(risk):
     assert cert.finite and a.J.max() <= cert.bound * (1 + 1e-9)
 
 
+@pytest.mark.filterwarnings("ignore:states .* can avoid the goal forever using zero-cost actions")
 @pytest.mark.parametrize("seed", range(6))
 def test_properness_of_a_policy_under_e_is_reachability_in_its_graph(seed):
-    """The expectation's shortcut (one BFS) agrees with the robust attractor restricted to the policy."""
-    from ssprisk.certification import _robustly_proper
+    """With zero costs certify checks properness; under E by one BFS, which must agree with the
+    robust attractor restricted to the policy."""
     from ssprisk.graph import attractor, risk_escape
 
     rng = np.random.default_rng(seed)
@@ -421,16 +422,20 @@ def test_properness_of_a_policy_under_e_is_reachability_in_its_graph(seed):
     prob[:, 1:, 1] = 1.0 - prob[:, 1:, 0]
     succ[S - 1], prob[S - 1] = S - 1, np.array([1.0, 0.0])
     cost = np.ones((S, 3))
+    cost[:, 1:] = 0.0  # free jumps: a finite fixed point no longer proves properness
     cost[S - 1] = 0.0
     ssp = SSP(succ, prob, cost, goal=S - 1, start=0)
     ctx = make_context(ssp, ssprisk.Expectation(), check_wellposed=False, on_failure="return")
     seen = set()
     for _ in range(30):
         pol = np.where(rng.random(S) < rng.random(), rng.integers(1, 3, S), 0)
+        pol[0] = 1  # at least one free action
         only = np.zeros((ssp.n_states, 3), bool)
         only[np.arange(ssp.n_states), pol] = True
         att = attractor(ssp, risk_escape(ssp, ssprisk.Expectation()), mode="some", allowed=only)
         expected = bool(np.all(att.layer_of[ctx.unknown] >= 0))
-        assert _robustly_proper(ctx, pol) == expected
+        J, _, bound = certify(ctx, np.zeros(S), pol, optimize=False)
+        assert (bound.reason != "the policy is not robustly proper") == expected
+        assert (J is not None) == expected
         seen.add(expected)
     assert seen == {True, False}  # both verdicts occur

@@ -180,3 +180,22 @@ def test_auto_chooses_lu_on_protocol_like_graphs_and_amg_on_grids():
     chain = chain_ssp(AMG_MIN_UNKNOWNS + 10, 0.7)  # large, but acyclic-ish like a PRISM protocol
     ctx = make_context(chain, Expectation(), check_wellposed=False, on_failure="return")
     assert ctx.lin.backend == "direct"
+
+
+def test_restricted_system_of_mostly_padded_rows_equals_the_dense_build():
+    """The ragged build (most slots padding) gives the same matrix as the one-pass dense build."""
+    rng = np.random.default_rng(0)
+    S, K = 50, 12
+    succ = rng.integers(0, S, (S, K))
+    w = rng.random((S, K)) * (rng.random((S, K)) < 0.2)  # about 80% padding: the ragged path
+    w[:, 0] += 0.1
+    w /= w.sum(axis=1, keepdims=True) * 1.01
+    unknown = np.ones(S, bool)
+    unknown[[3, 17]] = False
+    idx, A = restricted_system(succ, w, unknown)
+    dense = np.eye(S)
+    np.add.at(dense, (np.repeat(np.arange(S), K), succ.ravel()), -w.ravel())
+    assert np.array_equal(idx, np.flatnonzero(unknown))
+    assert np.allclose(A.toarray(), dense[np.ix_(idx, idx)], rtol=0, atol=1e-15)
+    _, A_full = restricted_system(succ, w + 1e-3 * (w == 0), unknown)  # no padding: the dense path
+    assert A_full.nnz > A.nnz
