@@ -48,12 +48,24 @@ from .validation import (
     renormalized,
 )
 
-__all__ = ["SSP", "AtomBucket", "BUCKET_MIN_PADDING", "check_ssp"]
+__all__ = ["SSP", "AtomBucket", "BUCKET_MIN_PADDING", "check_ssp", "width_buckets"]
 
 
 #: :attr:`SSP.atom_buckets` are used when the padded (K, S, A) layout holds at least this many
 #: times the slots that the pairs' atom widths need.
 BUCKET_MIN_PADDING = 2.0
+
+
+def width_buckets(widths: np.ndarray, K: int):
+    r"""Yield ``(w, idx)``: the flat indices ``idx`` of the widths in :math:`(w/2, w]`, for
+    :math:`w = 1, 2, 4, \ldots` (the last one capped at ``K``); empty buckets are skipped."""
+    lo, width = 0, 1
+    while lo < K:
+        hi = min(width, K)
+        idx = np.flatnonzero((widths > lo) & (widths <= hi))
+        if idx.size:
+            yield hi, idx
+        lo, width = hi, 2 * width
 
 
 @dataclass(frozen=True)
@@ -425,15 +437,11 @@ class SSP:
         succT, probT = self.atoms_first
         succT, probT = succT.reshape(K, -1), probT.reshape(K, -1)
         tcT = None if self.outcome_cost_first is None else self.outcome_cost_first.reshape(K, -1)
-        buckets, lo, width = [], 0, 1
-        while lo < K:
-            hi = min(width, K)
-            idx = np.flatnonzero((widths > lo) & (widths <= hi))
-            if idx.size:
-                tc = None if tcT is None else np.ascontiguousarray(tcT[:hi, idx])
-                trimmed = (np.ascontiguousarray(a[:hi, idx]) for a in (succT, probT))
-                buckets.append(AtomBucket(idx, *trimmed, tc))
-            lo, width = hi, 2 * width
+        buckets = []
+        for w, idx in width_buckets(widths, K):
+            tc = None if tcT is None else np.ascontiguousarray(tcT[:w, idx])
+            trimmed = (np.ascontiguousarray(a[:w, idx]) for a in (succT, probT))
+            buckets.append(AtomBucket(idx, *trimmed, tc))
         return tuple(buckets)
 
     @cached_property

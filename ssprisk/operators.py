@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .mdp import BUCKET_MIN_PADDING, SSP, check_ssp
+from .mdp import BUCKET_MIN_PADDING, SSP, check_ssp, width_buckets
 from .risk import RiskMeasure, check_risk
 
 __all__ = [
@@ -92,19 +92,13 @@ def kernel_values(risk: RiskMeasure, vT: np.ndarray, probT: np.ndarray, widths: 
     warm_f = None if warm is None else warm.reshape(-1)
     val = np.empty(wf.size)
     out_warm = None
-    lo = 0
-    width = 1
-    while lo < K:
-        hi = min(width, K)
-        idx = np.flatnonzero((wf > lo) & (wf <= hi))
-        if idx.size:
-            v, w = risk.value_kernel(vf[:hi, idx], pf[:hi, idx], None if warm_f is None else warm_f[idx])
-            val[idx] = v
-            if w is not None:
-                if out_warm is None:
-                    out_warm = np.zeros(wf.size) if warm_f is None else warm_f.copy()
-                out_warm[idx] = w
-        lo, width = hi, 2 * width
+    for hi, idx in width_buckets(wf, K):
+        v, w = risk.value_kernel(vf[:hi, idx], pf[:hi, idx], None if warm_f is None else warm_f[idx])
+        val[idx] = v
+        if w is not None:
+            if out_warm is None:
+                out_warm = np.zeros(wf.size) if warm_f is None else warm_f.copy()
+            out_warm[idx] = w
     return val.reshape(shape), None if out_warm is None else out_warm.reshape(shape)
 
 
