@@ -406,7 +406,7 @@ class SSP:
 
     @cached_property
     def atom_widths(self) -> np.ndarray:
-        """Read-only int array of shape (S, A): one past each pair's last positive-probability atom.
+        """Read-only int32 array of shape (S, A): one past each pair's last positive-probability atom.
 
         Atoms beyond it have probability 0 and never change a risk value, so the batched
         kernels evaluate pairs of similar width together on trimmed arrays
@@ -414,8 +414,10 @@ class SSP:
         """
         K = self.n_successors
         pos = self._prob > 0
-        last = K - np.argmax(pos[..., ::-1], axis=-1)
-        widths = np.where(pos.any(axis=-1), last, 1).astype(np.int64)
+        # int32, in place: 16 MB on a 10^6-cell grid, next to its 240 MB of successors and probabilities
+        widths = np.argmax(pos[..., ::-1], axis=-1).astype(np.int32)
+        np.subtract(K, widths, out=widths)
+        widths[~pos.any(axis=-1)] = 1
         widths.flags.writeable = False
         return widths
 
