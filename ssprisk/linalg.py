@@ -43,6 +43,7 @@ import ctypes
 import os
 import sys
 import tempfile
+import threading
 import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -245,21 +246,42 @@ def native_output_captured() -> Iterator[CapturedOutput]:
     encountered in Jacobi" in one EVaR solve of a PRISM model), which ``contextlib.redirect_stdout``
     cannot catch: the descriptor itself is pointed at a temporary file for the duration, and the
     C library's buffers are flushed into it before it is restored.
+
+    The descriptor belongs to the whole process, so concurrent captures (threads of a sweep)
+    share one redirection: the first to enter points descriptor 1 at the file, the last to
+    leave restores it. Each capture then reports what was written while it was open, which
+    may include other threads' lines.
     """
     out = CapturedOutput()
-    with tempfile.TemporaryFile() as tmp:
-        _flush_all()
-        saved = os.dup(1)
-        os.dup2(tmp.fileno(), 1)
-        try:
-            yield out
-        finally:
+    with _CAPTURE_LOCK:
+        if _CAPTURE["depth"] == 0:
             _flush_all()
-            os.dup2(saved, 1)
-            os.close(saved)
-            tmp.seek(0)
-            out.text = tmp.read().decode(errors="replace")
+            # append mode: writes through descriptor 1 always go to the end, whatever a
+            # reader's position in the shared file (the descriptors share one offset)
+            _CAPTURE["file"] = tempfile.TemporaryFile(mode="a+b")
+            _CAPTURE["saved"] = os.dup(1)
+            os.dup2(_CAPTURE["file"].fileno(), 1)
+        _CAPTURE["depth"] += 1
+        tmp = _CAPTURE["file"]
+        start = os.lseek(tmp.fileno(), 0, os.SEEK_END)
+    try:
+        yield out
+    finally:
+        with _CAPTURE_LOCK:
+            _flush_all()
+            end = os.lseek(tmp.fileno(), 0, os.SEEK_END)
+            tmp.seek(start)
+            out.text = tmp.read(end - start).decode(errors="replace")
             out.lines = out.text.count("\n")
+            _CAPTURE["depth"] -= 1
+            if _CAPTURE["depth"] == 0:
+                os.dup2(_CAPTURE["saved"], 1)
+                os.close(_CAPTURE["saved"])
+                tmp.close()
+
+
+_CAPTURE_LOCK = threading.Lock()
+_CAPTURE = {"depth": 0, "saved": None, "file": None}
 
 
 def _flush_all() -> None:

@@ -199,3 +199,27 @@ def test_restricted_system_of_mostly_padded_rows_equals_the_dense_build():
     assert np.allclose(A.toarray(), dense[np.ix_(idx, idx)], rtol=0, atol=1e-15)
     _, A_full = restricted_system(succ, w + 1e-3 * (w == 0), unknown)  # no padding: the dense path
     assert A_full.nnz > A.nnz
+
+
+def test_concurrent_captures_restore_standard_output(capfd):
+    """Threads of a sweep capture at once: the shared redirection is undone by the last one."""
+    import threading
+
+    barrier = threading.Barrier(4)
+    counts = []
+
+    def work(i):
+        with linalg.native_output_captured() as out:
+            barrier.wait()  # all four captures open at the same time
+            os.write(1, f"thread {i}\n".encode())
+            barrier.wait()
+        counts.append(out.lines)
+
+    threads = [threading.Thread(target=work, args=(i,)) for i in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    os.write(1, b"visible\n")
+    assert capfd.readouterr().out == "visible\n"
+    assert all(c >= 1 for c in counts) and max(counts) == 4  # each saw its own line, perhaps others'
