@@ -17,7 +17,8 @@ does not terminate costs at most ``--timeout`` (recorded as ``inf``):
   ``storm_best`` is the fastest of them; ``ratio = ours / storm_best``.
 
 ``agreement`` is the largest relative difference :math:`|J - J_{Storm}|/\\max(1, |J_{Storm}|)`
-against Storm's topological result over the states both call finite; ``inf_mismatch`` counts
+against Storm's topological result (its sound VI where that timed out) over the states both
+call finite; ``inf_mismatch`` counts
 states where one tool says infinite and the other does not; ``transitions`` counts the
 positive-probability entries of ssprisk's SSP (goal rows included). ``status`` is ours: the zero-cost
 actions of csma, wlan and firewire leave our a-posteriori bound without a cost scale, so those
