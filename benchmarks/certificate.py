@@ -14,9 +14,6 @@ For each model of ``benchmarks/storm.py`` (the rover grids, stormpy's PRISM exam
 
 from __future__ import annotations
 
-import argparse
-from pathlib import Path
-
 import numpy as np
 import pandas as pd
 
@@ -25,7 +22,7 @@ from ssprisk.io import from_storm
 from ssprisk.rover import RoverGrid
 
 from .common import write
-from .storm import EXAMPLES, PRISM, QUICK, SUITE, prism_model, timed
+from .storm import model_arguments, prism_cases, rover_sides, timed
 
 
 def measure(name: str, ssp, repeat: int) -> dict:
@@ -40,23 +37,13 @@ def measure(name: str, ssp, repeat: int) -> dict:
 
 
 def main():
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--quick", action="store_true", help="one small PRISM model and a 20x20 rover")
-    p.add_argument("--suite", help="a checkout of prismmodelchecker/prism-benchmarks: add its MDPs")
-    p.add_argument("--rover", default="100,300", help="rover sides, comma-separated (default 100,300)")
-    p.add_argument("--repeat", type=int, default=3)
-    p.add_argument("--out", default=str(Path(__file__).parent / "out"))
-    args = p.parse_args()
-    cases = QUICK if args.quick else PRISM + (SUITE if args.suite else [])
-    sides = [20] if args.quick else [int(s) for s in args.rover.split(",") if s]
+    args = model_arguments(__doc__.splitlines()[0]).parse_args()
     rows = []
-    for side in sides:
+    for side in rover_sides(args):
         rows.append(measure(f"rover {side}x{side}", RoverGrid(side, side, seed=1).ssp, args.repeat))
         print(rows[-1], flush=True)
-    for name, _family, file, constants, reward, target in cases:
-        path = Path(args.suite) / "models" / "mdps" / file[6:] if file.startswith("suite:") else EXAMPLES / file
-        model, _, label = prism_model(path, constants, reward, target)
-        rows.append(measure(name, from_storm(model, reward=reward, target=label), args.repeat))
+    for name, _family, _constants, source, model, label in prism_cases(args):
+        rows.append(measure(name, from_storm(model, reward=source["reward"], target=label), args.repeat))
         print(rows[-1], flush=True)
     title = "robust_certificate(bound=True) against the CVaR_0.7 solve"
     write(pd.DataFrame(rows), args.out, "certificate", title=title)

@@ -20,13 +20,18 @@ def parse(description: str) -> argparse.Namespace:
     return p.parse_args()
 
 
-def best_of(fn, *args, repeat: int = 3, **kwargs) -> tuple[float, object]:
-    """Best wall time of ``repeat`` calls ``fn(*args, **kwargs)`` (seconds) and the last result."""
+def best_of(fn, *args, repeat: int = 3, enough: float = np.inf, **kwargs) -> tuple[float, object]:
+    """Best wall time of ``repeat`` calls ``fn(*args, **kwargs)`` (seconds) and the last result.
+
+    Stops repeating once a call took more than ``enough`` seconds (slow cases are timed once).
+    """
     best, out = np.inf, None
     for _ in range(repeat):
         t0 = time.perf_counter()
         out = fn(*args, **kwargs)
         best = min(best, time.perf_counter() - t0)
+        if best > enough:
+            break
     return best, out
 
 

@@ -38,7 +38,6 @@ import json
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -47,10 +46,10 @@ import stormpy
 import stormpy.examples.files as files
 
 from ssprisk import Expectation, solve
-from ssprisk.io import from_storm, to_drn
+from ssprisk.io import build_prism, from_storm, to_drn
 from ssprisk.rover import RoverGrid
 
-from .common import write
+from .common import best_of, write
 
 EXAMPLES = Path(files.prism_mdp_coin_2_2).parent
 
@@ -94,29 +93,41 @@ def environment(method: str) -> stormpy.Environment:
 
 
 def timed(fn, repeat: int):
-    best, out = np.inf, None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-        if best > 1.0:
-            break
-    return best, out
+    """Best of ``repeat`` runs of ``fn()``, one run only once a run takes more than a second."""
+    return best_of(fn, repeat=repeat, enough=1.0)
 
 
 def prism_model(path: Path, constants: str, reward: str, target: str):
     """(Storm model, property, target label) for ``R{reward}min=? [F target]``."""
-    prog = stormpy.parse_prism_program(str(path))
-    if constants:
-        prog, _ = stormpy.instantiate_constants(prog, constants)
-    label = prog.has_label(target)
-    goal = f'"{target}"' if label else target
-    prop = stormpy.parse_properties(f'R{{"{reward}"}}min=? [F {goal}]', prog)[0]
-    model = stormpy.build_model(prog, [prop])
-    if not label:  # Storm names the label of an expression after the expression
-        known = {lab.name for lab in prog.labels} | {"init", "deadlock"}
-        (target,) = sorted(set(model.labeling.get_labels()) - known)
-    return model, prop, target
+    model, prop, label, _ = build_prism(path, constants=constants, reward=reward, target=target)
+    return model, prop, label
+
+
+def model_arguments(description: str) -> argparse.ArgumentParser:
+    """The options that choose the models, shared by this benchmark and ``benchmarks/certificate.py``."""
+    p = argparse.ArgumentParser(description=description)
+    p.add_argument("--quick", action="store_true", help="one small PRISM model and a 20x20 rover (a smoke test)")
+    p.add_argument("--suite", help="a checkout of prismmodelchecker/prism-benchmarks: add its MDPs")
+    p.add_argument("--rover", default="100,300", help="rover sides, comma-separated (default 100,300)")
+    p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--out", default=str(Path(__file__).parent / "out"))
+    return p
+
+
+def rover_sides(args) -> list[int]:
+    return [20] if args.quick else [int(s) for s in args.rover.split(",") if s]
+
+
+def prism_cases(args):
+    """Yield ``(name, family, constants, source, model, label)`` for the chosen PRISM models.
+
+    ``source`` holds the fields a subprocess needs to build the model again.
+    """
+    for name, family, file, constants, reward, target in QUICK if args.quick else PRISM + (SUITE if args.suite else []):
+        path = Path(args.suite) / "models" / "mdps" / file[6:] if file.startswith("suite:") else EXAMPLES / file
+        model, _, label = prism_model(path, constants, reward, target)
+        source = {"path": str(path), "constants": constants, "reward": reward, "target": target}
+        yield name, family, constants, source, model, label
 
 
 def rover_model(side: int, tmp: Path):
@@ -178,31 +189,21 @@ def compare(name: str, family: str, source: dict, ssp, constants: str, args, tmp
 
 
 def main():
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--quick", action="store_true", help="one small PRISM model and a 20x20 rover (a smoke test)")
-    p.add_argument("--suite", help="a checkout of prismmodelchecker/prism-benchmarks: add its MDPs")
-    p.add_argument("--rover", default="100,300", help="rover sides, comma-separated (default 100,300)")
-    p.add_argument("--repeat", type=int, default=3)
+    p = model_arguments(__doc__.splitlines()[0])
     p.add_argument("--timeout", type=float, default=300.0, help="seconds per Storm method and model (default 300)")
-    p.add_argument("--out", default=str(Path(__file__).parent / "out"))
     p.add_argument("--child", help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.child:
         return storm_child(args.child)
-    cases = QUICK if args.quick else PRISM + (SUITE if args.suite else [])
-    sides = [20] if args.quick else [int(s) for s in args.rover.split(",") if s]
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        for side in sides:
+        for side in rover_sides(args):
             drn, ssp = rover_model(side, tmp)
             rows.append(compare(f"rover {side}x{side}", "rover", {"drn": str(drn)}, ssp, "seed=1", args, tmp))
             print(rows[-1], flush=True)
-        for name, family, file, constants, reward, target in cases:
-            path = Path(args.suite) / "models" / "mdps" / file[6:] if file.startswith("suite:") else EXAMPLES / file
-            model, _, label = prism_model(path, constants, reward, target)
-            ssp = from_storm(model, reward=reward, target=label)
-            source = {"path": str(path), "constants": constants, "reward": reward, "target": target}
+        for name, family, constants, source, model, label in prism_cases(args):
+            ssp = from_storm(model, reward=source["reward"], target=label)
             rows.append(compare(name, family, source, ssp, constants, args, tmp))
             print(rows[-1], flush=True)
     df = pd.DataFrame(rows)

@@ -27,7 +27,7 @@ from .errors import InvalidSSPError
 from .mdp import SSP
 from .outputs import write_text
 
-__all__ = ["from_prism", "from_storm", "from_gymnasium", "to_drn"]
+__all__ = ["from_prism", "build_prism", "from_storm", "from_gymnasium", "to_drn"]
 
 
 def _stormpy():
@@ -140,6 +140,26 @@ def from_prism(path, *, constants: str = "", reward: str | None = None, target: 
     >>> ssp.n_states, ssprisk.solve(ssp, "e").value_at()
     (272, 48.0)
     """
+    model, _, label, reward = build_prism(path, constants=constants, reward=reward, target=target, exact=exact)
+    return from_storm(model, reward=reward, target=label)
+
+
+def build_prism(path, *, constants: str = "", reward: str | None = None, target: str = "goal", exact: bool = False):
+    """Storm's sparse model of a PRISM program, with the property ``R{reward}min=? [F target]``.
+
+    The first half of :func:`from_prism` (same parameters and errors), for callers that also
+    want Storm to check the model, e.g. ``stormpy.model_checking(model, prop)``.
+
+    Returns
+    -------
+    model : stormpy sparse model
+    prop : stormpy Property
+        ``R{reward}min=? [F target]``.
+    label : str
+        The goal label in ``model``: ``target``, or the label Storm built for an expression.
+    reward : str
+        The reward model's name (the only one when ``reward`` was None).
+    """
     stormpy = _stormpy()
     path = Path(path)
     if not path.is_file():
@@ -172,7 +192,7 @@ def from_prism(path, *, constants: str = "", reward: str | None = None, target: 
     if not prog.has_label(target):
         # Storm labels the states of an expression's atoms with the expression's own text
         target = _expression_label(model, labels, target)
-    return from_storm(model, reward=reward, target=target)
+    return model, props[0], target, reward
 
 
 def _expression_label(model, labels: list[str], expression: str) -> str:
