@@ -48,12 +48,18 @@ from .validation import (
     renormalized,
 )
 
-__all__ = ["SSP", "AtomBucket", "BUCKET_MIN_PADDING", "check_ssp", "width_buckets"]
+__all__ = ["SSP", "AtomBucket", "BUCKET_MIN_PADDING", "check_ssp", "width_buckets", "worth_bucketing"]
 
 
 #: :attr:`SSP.atom_buckets` are used when the padded (K, S, A) layout holds at least this many
 #: times the slots that the pairs' atom widths need.
 BUCKET_MIN_PADDING = 2.0
+
+
+def worth_bucketing(widths: np.ndarray, K: int) -> bool:
+    """Whether ``K`` padded atoms hold at least :data:`BUCKET_MIN_PADDING` times the slots that
+    pairs of these atom widths need (then :func:`width_buckets` pays off)."""
+    return K > 2 and widths.size > 0 and K * widths.size >= BUCKET_MIN_PADDING * float(widths.sum())
 
 
 def width_buckets(widths: np.ndarray, K: int):
@@ -434,7 +440,7 @@ class SSP:
         """
         widths = self.atom_widths.ravel()
         K = self.n_successors
-        if K <= 2 or K * widths.size < BUCKET_MIN_PADDING * float(widths.sum()):
+        if not worth_bucketing(widths, K):
             return None
         succT, probT = self.atoms_first
         succT, probT = succT.reshape(K, -1), probT.reshape(K, -1)

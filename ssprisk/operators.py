@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .mdp import BUCKET_MIN_PADDING, SSP, check_ssp, width_buckets
+from .mdp import SSP, check_ssp, width_buckets, worth_bucketing
 from .risk import RiskMeasure, check_risk
 
 __all__ = [
@@ -85,7 +85,7 @@ def kernel_values(risk: RiskMeasure, vT: np.ndarray, probT: np.ndarray, widths: 
     (values, new_warm) : the kernel's pair, of shape (...) each (``new_warm`` may be None).
     """
     K = vT.shape[0]
-    if K <= 2 or widths.size == 0 or K * widths.size < BUCKET_MIN_PADDING * float(widths.sum()):
+    if not worth_bucketing(widths, K):
         return risk.value_kernel(vT, probT, warm)
     shape = vT.shape[1:]
     vf, pf, wf = vT.reshape(K, -1), probT.reshape(K, -1), widths.reshape(-1)
@@ -207,10 +207,16 @@ def q_values(
         allowed = ssp.available if allowed is None else allowed & ssp.available
     if ssp.atom_buckets is not None:  # variable successor counts: the trimmed buckets, no screening
         Q = ssp.cost + bucket_values(ssp, risk, J, warm)
-        if allowed is not None:
-            Q = np.where(allowed, Q, np.inf)
-        Q[ssp.is_goal] = 0.0
-        return Q
+    else:
+        Q = _padded_q_values(ssp, risk, J, allowed, screen, current, warm)
+    if allowed is not None:
+        Q = np.where(allowed, Q, np.inf)
+    Q[ssp.is_goal] = 0.0
+    return Q
+
+
+def _padded_q_values(ssp: SSP, risk: RiskMeasure, J, allowed, screen: bool, current, warm) -> np.ndarray:
+    """:func:`q_values` on the padded (K, S, A) layout, with the optional screening (before masking)."""
     succT, probT = ssp.atoms_first
     vT = J[succT]  # (K, S, A): gathered once, contiguous for the batched kernels
     if ssp.outcome_cost_first is not None:
@@ -243,9 +249,6 @@ def q_values(
         if current is not None:
             Q[rows, current] = qcur
         Q[todo] = ssp.cost[todo] + value(todo)
-    if allowed is not None:
-        Q = np.where(allowed, Q, np.inf)
-    Q[ssp.is_goal] = 0.0
     return Q
 
 
