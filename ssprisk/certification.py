@@ -17,7 +17,7 @@ import numpy as np
 
 from .errors import ConvergenceError, IllPosedError
 from .evaluation import IterationRecord, SolveContext, evaluate, ill_posed_solution, make_context
-from .graph import attractor, reachers, risk_escape
+from .graph import attractor, longest_run, reachers, risk_escape, zero_cost_trap
 from .mdp import SSP, check_ssp
 from .operators import check_values, q_values
 from .risk import Expectation, RiskMeasure, check_risk
@@ -51,13 +51,15 @@ class ErrorBound:
     evaluation : float
         :math:`e = \max_s (\mathfrak D_\mu J - J)_+(s)`, the policy evaluation's residual.
     c_min : float
-        The smallest cost of a usable action (0: no bound from costs).
+        The smallest cost of a usable action, or of a costly one when some are free (0: no
+        bound from costs).
     reason : str
         Why there is no bound, or why it is loose ("" when it is tight).
     scale : float
         0 when the bound is relative to :math:`J` itself; the smallest cost of a step that does
         not enter the goal when steps into the goal may be free (states a free step from the goal
-        can have :math:`J = 0`, where only an absolute bound is meaningful).
+        can have :math:`J = 0`, where only an absolute bound is meaningful), or the smallest
+        positive step cost when other steps may be free too.
     """
 
     relative: float
@@ -111,6 +113,27 @@ def certify(ctx: SolveContext, J: np.ndarray, policy: np.ndarray, *, optimize: b
     :math:`\nu` gives :math:`\hat J - J^* \le \rho\,(U/c' + 1)`. States a free step from the goal
     may have :math:`J^* = 0`, so this bound is relative to :math:`\max(\hat J, c')`
     (:attr:`ErrorBound.scale`).
+
+    **Free steps anywhere** (PRISM's protocol models, whose instantaneous choices earn no
+    reward). Call a pair free when its step can cost nothing (``step_cost_min == 0``), let
+    :math:`c_+` be the smallest cost of the other pairs, and :math:`g \ge 0` a *free-run
+    depth*: :math:`g(s) \ge 1 + \sigma_{s,a}(g)` on every free pair (:func:`_free_run`; when
+    the free pairs form no cycle, the longest run of free pairs,
+    :func:`ssprisk.graph.longest_run`), :math:`G = \max g`. Subadditivity gives
+    :math:`\sigma(X - \beta g) \ge \sigma(X) - \beta \sigma(g)`, so with :math:`\alpha =
+    c_+/(c_+ + \rho(1 + G))`, :math:`L = \alpha(\hat J - \rho g)` is a sub-solution: on a free
+    pair :math:`\mathfrak D'_a L \ge \alpha(\hat J - \rho) - \alpha\rho\,\sigma_a(g) \ge
+    L`, on a costly one :math:`\mathfrak D'_a L \ge \alpha(\hat J - \rho) + (1 - \alpha) c_+ -
+    \alpha\rho G = \alpha \hat J \ge L`. Hence :math:`J^* \ge \alpha(\hat J - \rho g)`
+    (:math:`L` may be negative; :math:`\mathfrak D_\nu^k L \to J_\nu` still holds for a
+    robustly proper :math:`\nu`). For the policy, :math:`\lambda J_\mu + g + 1` with
+    :math:`\lambda = (1 + G)/c^\mu_+` is a super-solution of :math:`h = 1 + \sigma_\mu(h)`, so
+    the robust expected horizon is :math:`h_\mu \le \lambda J_\mu + g + 1`; and
+    :math:`\hat J + e\, h_\mu` is a super-solution of :math:`\mathfrak D_\mu`, so
+    :math:`J_\mu \le (\hat J + e(g + 1))/(1 - e\lambda)`. With no free pair, :math:`g = 0`
+    and this is the first bound again. Relative to :math:`\max(\hat J, c_+)`
+    (:attr:`ErrorBound.scale`). Free pairs that can repeat forever (a zero-cost end component:
+    the Bellman equation then has several solutions) give no :math:`g` and no bound.
 
     With ``optimize=False`` (a fixed policy, :func:`evaluate_policy`) :math:`J^*` is
     :math:`J_\mu`, :math:`\mathfrak D` is :math:`\mathfrak D_\mu` and :math:`c_\min =
@@ -173,13 +196,16 @@ def _bound_at(ctx: SolveContext, Jh: np.ndarray, policy: np.ndarray, c_mu: float
         lower = rho / (c_min + rho)
         upper = e / (c_mu - e) if e < c_mu else np.inf
         scale = 0.0
-    else:  # free steps into the goal: the horizon form of the bound (see certify)
+    else:  # free steps into the goal: the horizon form; free steps elsewhere: the free-run form (see certify)
         c_min, lower, upper = _horizon_bound(ctx, Jh, evaluated, rho, e, optimize)
+        reason = ""
+        if c_min <= 0:
+            c_min, lower, upper, reason = _free_run_bound(ctx, Jh, evaluated, rho, e, optimize)
         scale = c_min
+        if c_min <= 0:
+            return policy, ErrorBound(1.0, rho, e, 0.0, reason, 0.0)
     reason = ""
-    if c_min <= 0:
-        reason = "some usable action has zero cost, and the a-posteriori bound needs positive costs"
-    elif not np.isfinite(upper) or max(lower, upper) >= 1:
+    if not np.isfinite(upper) or max(lower, upper) >= 1:
         reason = "the values are beyond what double precision resolves (no correct digit is certified)"
     return policy, ErrorBound(max(lower, upper), rho, e, c_min, reason, scale)
 
@@ -204,6 +230,88 @@ def _horizon_bound(ctx: SolveContext, Jh, policy, rho: float, e: float, optimize
     U = (J + e) / (1.0 - e / c1_mu) if np.isfinite(c1_mu) else J + e
     scale = np.maximum(J, c1)
     return c1, float((rho * (U / c1 + 1.0) / scale).max()), float(((U - J) / scale).max())
+
+
+def _free_run_bound(ctx: SolveContext, Jh, policy, rho: float, e: float, optimize: bool):
+    """(c_+, lower, upper, reason) when steps off the goal may be free, relative to max(J, c_+).
+
+    With g the free-run depth (:func:`_free_run`, G its maximum), c_+ the smallest positive
+    step cost of the pairs in play and c_+^mu that of the policy's pairs (see certify):
+    J* >= alpha (J - rho g) with alpha = c_+ / (c_+ + rho (1 + G)), and J_mu <= (J + e (g + 1))
+    / (1 - e (1 + G) / c_+^mu).
+    """
+    ssp, unk = ctx.ssp, ctx.unknown
+    rows = np.flatnonzero(unk)
+    mine = np.zeros((ssp.n_states, ssp.n_actions), bool)
+    mine[rows, policy[rows]] = True
+    pairs = mine
+    if optimize:
+        pairs = mine | ((ssp.available if ctx.allowed is None else ctx.allowed) & unk[:, None])
+    free = pairs & (ssp.step_cost_min <= 0)
+    g = _free_run(ctx, free)
+    if g is None:
+        return 0.0, 1.0, np.inf, _FREE_CYCLES
+    step = ssp.step_cost_min
+    c_pos = float(step[pairs & ~free].min(initial=np.inf))
+    c_pos_mu = float(step[mine & ~free].min(initial=np.inf))
+    G, gu, J = float(g[unk].max()), g[unk], np.maximum(Jh[unk], 0.0)
+    lam = (1.0 + G) / c_pos_mu  # 0 when every step of the policy is free
+    scale = c_pos if np.isfinite(c_pos) else 1.0  # no positive cost at all: J* = 0, an absolute bound
+    if e * lam >= 1.0:
+        return scale, 1.0, np.inf, ""
+    upper = (J + e * (gu + 1.0)) / (1.0 - e * lam)
+    alpha = c_pos / (c_pos + rho * (1.0 + G)) if np.isfinite(c_pos) else 1.0
+    lower = alpha * (J - rho * gu)
+    unit = np.maximum(J, scale)
+    return scale, float(((J - lower) / unit).max()), float(((upper - J) / unit).max()), ""
+
+
+_FREE_CYCLES = "zero-cost actions form cycles, and the expected length of a run of them could not be bounded"
+# the free-run depth of models whose free pairs form cycles: value iteration of the max
+# problem, then an inflated iterate is checked to be a super-solution
+_RUN_ITER = 500
+_RUN_INFLATE = 1e-3
+
+
+def _free_run(ctx: SolveContext, free: np.ndarray) -> np.ndarray | None:
+    r"""A bound :math:`g \ge 0` with :math:`g(s) \ge 1 + \sigma_{s,a}(g)` on every free pair
+    (None when none is found), computed once per context and pair set.
+
+    Free pairs without cycles: :func:`ssprisk.graph.longest_run`, exact for the support.
+    With cycles (a free step that may repeat, finite only in expectation): value iteration
+    of :math:`g \leftarrow \max_a (1 + \rho_{s,a}(c + g))` over the free pairs from 0, then
+    the inflated iterate :math:`(1 + \delta) g + \delta` is kept if it is a super-solution.
+    """
+    key = ("free_run", hash(np.packbits(free).tobytes()))
+    if key not in ctx.memo:
+        g = longest_run(ctx.ssp, free)
+        g[~ctx.unknown] = 0.0
+        ctx.memo[key] = g if np.all(np.isfinite(g)) else _iterated_run(ctx, free)
+    return ctx.memo[key]
+
+
+def _iterated_run(ctx: SolveContext, free: np.ndarray) -> np.ndarray | None:
+    ssp = ctx.ssp
+    if zero_cost_trap(ssp, free).size:  # a free cycle that can last forever: no finite bound
+        return None
+    has = free.any(axis=1)
+
+    def step(g):
+        with np.errstate(over="ignore", invalid="ignore"):
+            Q = q_values(ssp, ctx.risk, g, allowed=free)
+        return np.where(has, 1.0 + np.where(free, Q, -np.inf).max(axis=1), 0.0)
+
+    g = np.zeros(ssp.n_states)
+    for _ in range(_RUN_ITER):
+        new = step(g)
+        if not np.all(np.isfinite(new)):
+            return None
+        done = float((new - g).max()) <= 1e-9 * max(1.0, float(new.max()))
+        g = new
+        if done:
+            break
+    cand = np.where(has, (1.0 + _RUN_INFLATE) * g + _RUN_INFLATE, 0.0)
+    return cand if np.all(step(cand) <= cand) else None
 
 
 def _robustly_proper(ctx: SolveContext, policy: np.ndarray) -> bool:

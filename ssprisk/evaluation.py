@@ -78,6 +78,8 @@ class SolveContext:
         The smallest cost of an allowed pair at an unknown state (0 with zero-cost actions).
     meter : IterationProgress
         The bar over the outer iterations (shown on large models, see :mod:`ssprisk.progress`).
+    memo : dict
+        What the certificate computes once per context (the free-run depth of :func:`ssprisk.certification.certify`).
     """
 
     ssp: SSP
@@ -89,6 +91,7 @@ class SolveContext:
     lin: AbsorbingSolver = field(default_factory=AbsorbingSolver)
     warm: np.ndarray | None = None
     meter: IterationProgress = field(default_factory=lambda: IterationProgress("", 0, False))
+    memo: dict = field(default_factory=dict, repr=False)
     c_min: float = field(init=False)
 
     def __post_init__(self):

@@ -9,7 +9,9 @@ One routine each, used by every layer above:
 * :func:`shortest_path_policy`: the greedy policy of the deterministic shortest-path
   distances (Dijkstra), the solvers' starting policy;
 * :func:`usable_actions`: the pairs a robustly proper policy can use;
-* :func:`zero_cost_trap`: the states that zero-cost actions can keep off the goal forever.
+* :func:`zero_cost_trap`: the states that zero-cost actions can keep off the goal forever;
+* :func:`longest_run`: the longest path through a set of pairs (the free-step depth of the
+  certificate's bound).
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ __all__ = [
     "Attractor",
     "attractor",
     "graph_escape",
+    "longest_run",
     "risk_escape",
     "robust_attractor",
     "reachers",
@@ -286,3 +289,42 @@ def zero_cost_trap(ssp: SSP, allowed: np.ndarray | None = None) -> np.ndarray:
         if np.array_equal(new, T):
             return np.flatnonzero(T)
         T = new
+
+
+def longest_run(ssp: SSP, pairs: np.ndarray) -> np.ndarray:
+    r"""The longest path that uses only the given pairs, from each state, shape (S,).
+
+    :math:`h(s) = 0` where ``s`` has no pair of the set, else :math:`1 + \max h(s')` over
+    its pairs' successors :math:`s'` (probability :math:`> 0`), and :math:`+\infty` on the
+    states that can reach a cycle of such pairs. One backward pass from the sinks (Kahn's
+    topological order), so the work is linear in the pairs' transitions.
+
+    Every measure whose envelope lives on the nominal support has :math:`\sigma_{s,a}(h) \le
+    \max_{s'} h(s')`, so a finite :math:`h` satisfies :math:`h(s) \ge 1 + \sigma_{s,a}(h)`
+    for every pair of the set: it bounds the expected length of a run of these pairs under
+    every kernel of the envelope.
+
+    Parameters
+    ----------
+    ssp : SSP
+    pairs : ndarray of bool, shape (S, A)
+    """
+    S, K = ssp.n_states, ssp.n_successors
+    s_idx, a_idx = np.nonzero(pairs)
+    pos = (ssp.prob[s_idx, a_idx] > 0).ravel()
+    src, dst = np.repeat(s_idx, K)[pos], ssp.succ[s_idx, a_idx].ravel()[pos]
+    edges = sp.csr_array((np.ones(src.size, dtype=np.int8), (src, dst)), shape=(S, S))
+    edges.sum_duplicates()
+    remaining = np.diff(edges.indptr).astype(np.int64)  # distinct successors not yet placed
+    back = edges.T.tocsr()
+    h = np.full(S, np.inf)
+    frontier = np.flatnonzero(remaining == 0)
+    h[frontier] = 0.0
+    depth = 0
+    while frontier.size:
+        depth += 1
+        preds, counts = np.unique(_gather(back.indptr, back.indices, frontier), return_counts=True)
+        remaining[preds] -= counts
+        frontier = preds[remaining[preds] == 0]
+        h[frontier] = depth
+    return h

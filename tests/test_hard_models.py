@@ -17,6 +17,7 @@ from ssprisk import SSP, CVaR, EVaR, Expectation, solve, status
 from ssprisk.certification import certify
 from ssprisk.evaluation import make_context
 from ssprisk.examples import random_ssp
+from ssprisk.graph import longest_run
 from ssprisk.rover import paper_grid
 
 METHODS = ("newton", "pi", "vi")
@@ -96,12 +97,13 @@ def zero_cost_cycle() -> SSP:
 def test_zero_cost_cycle_all_methods_give_the_proper_value_and_say_it_is_uncertified(risk):
     ssp = zero_cost_cycle()
     for method in METHODS:
-        with pytest.raises(ssprisk.ConvergenceError, match="zero cost"), pytest.warns(ssprisk.ConvergenceWarning):
-            solve(ssp, risk, method=method)
+        with pytest.raises(ssprisk.ConvergenceError, match="zero-cost actions form cycles"):
+            with pytest.warns(ssprisk.ConvergenceWarning):
+                solve(ssp, risk, method=method)
         with pytest.warns(ssprisk.ConvergenceWarning, match="several solutions"):
             sol = solve(ssp, risk, method=method, on_failure="return")
         np.testing.assert_allclose(sol.J, [1.0, 1.0, 1.0, 0.0])  # the best proper policy, not 0
-        assert sol.status == status.OPTIMAL_INACCURATE and "positive costs" in sol.message
+        assert sol.status == status.OPTIMAL_INACCURATE and "positive cost" in sol.message
 
 
 def test_zero_cost_self_loop_beside_a_cost_one_exit():
@@ -170,6 +172,112 @@ def test_the_horizon_bound_holds_for_suboptimal_policies(n, p, dash, eps, seed):
     assert np.all(J >= exact - 1e-9 * np.maximum(exact, 1.0))  # a policy's value is never below J*
     assert bound.scale > 0  # the horizon form: "dash" into the goal is free
     assert np.all(np.abs(J - exact) <= bound.relative * np.maximum(J, bound.scale) + 1e-12)
+
+
+# ----------------------------------------------------------------------------- free steps anywhere
+def relay(n: int, p: float, q: float, dash: float) -> SSP:
+    """Stations 0..n-1 before the goal n, each followed by a relay. "go" costs 1 and reaches the
+    relay with probability p, else stays; "dash" costs ``dash`` and reaches it surely. The
+    relay's one action is free and moves on to the next station with probability q, else
+    repeats (a free step that is not into the goal, and a free cycle when q < 1).
+
+    Relays add nothing (J(relay i) = J(i + 1), the only fixed point when q > 0), so, as in
+    :func:`slip_or_dash`, J(i) = (n - i) min(1/p', dash) with p' = 1 - min(1, (1 - p)/eps)."""
+    S = 2 * n + 1  # station i is 2i, its relay 2i + 1, the goal 2n
+    succ, prob, cost = np.zeros((S, 2, 2), int), np.zeros((S, 2, 2)), np.zeros((S, 2))
+    for i in range(n):
+        st_, rl = 2 * i, 2 * i + 1
+        succ[st_, 0], prob[st_, 0], cost[st_, 0] = [rl, st_], [p, 1 - p], 1.0
+        succ[st_, 1], prob[st_, 1], cost[st_, 1] = [rl, rl], [1.0, 0.0], dash
+        succ[rl, :], prob[rl, :] = [2 * i + 2, rl], [q, 1 - q]  # both actions: the same free move
+    succ[2 * n], prob[2 * n, :, 0] = 2 * n, 1.0
+    return SSP(succ, prob, cost, goal=2 * n, start=0)
+
+
+def relay_value(n: int, p: float, dash: float, eps: float = 1.0) -> np.ndarray:
+    station = slip_or_dash_value(n + 1, p, dash, eps)[:n]  # (n - i) * step
+    return np.append(np.repeat(station, 2)[1:], [0.0, 0.0])[: 2 * n + 1]
+
+
+@pytest.mark.parametrize("q", [1.0, 0.6])
+@pytest.mark.parametrize(("risk", "eps"), [(Expectation(), 1.0), (CVaR(0.7), 0.7), (EVaR(0.7), None)], ids=str)
+@pytest.mark.parametrize("method", METHODS)
+def test_free_steps_off_the_goal_are_certified_against_the_closed_form(risk, eps, method, q):
+    ssp = relay(5, 0.5, q, 2.5)
+    assert ssp.step_cost_min_nongoal.min() == 0.0  # neither the first bound nor its horizon form applies
+    sol = solve(ssp, risk, method=method)
+    assert sol.status == status.OPTIMAL and sol.stats.error_bound <= 1e-8 and "max(|J|, 1)" in sol.message
+    if eps is not None:
+        np.testing.assert_allclose(sol.J, relay_value(5, 0.5, 2.5, eps), rtol=1e-10, atol=1e-12)
+    else:  # EVaR: no closed form for the slip, but relays still add nothing
+        np.testing.assert_allclose(sol.J[1:-1:2], sol.J[2::2], rtol=1e-10, atol=1e-12)
+        assert np.all(np.diff(sol.J[::2]) < 0)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    n=st.integers(2, 6),
+    p=st.floats(0.05, 0.95),
+    q=st.sampled_from([1.0, 0.8, 0.5]),
+    dash=st.floats(1.0, 30.0),
+    eps=st.sampled_from([1.0, 0.7]),
+    seed=st.integers(0, 2**16),
+)
+def test_the_free_run_bound_holds_for_suboptimal_policies_and_values(n, p, q, dash, eps, seed):
+    """certify's free-run bound must contain J* whatever policy and value it is given."""
+    ssp = relay(n, p, q, dash)
+    risk = Expectation() if eps == 1.0 else CVaR(eps)
+    ctx = make_context(ssp, risk, check_wellposed=True, on_failure="return")
+    rng = np.random.default_rng(seed)
+    policy = rng.integers(0, 2, ssp.n_states)
+    if (1 - p) / eps >= 1:
+        policy[: 2 * n : 2] = 1  # "go" is not robustly proper then
+    exact = relay_value(n, p, dash, eps)
+    start = exact * rng.uniform(0.5, 2.0, ssp.n_states)
+    J, _, bound = certify(ctx, start, policy)
+    assert bound.scale >= 1.0  # the free-run form: relative to the smallest positive cost (1 or dash)
+    assert np.all(J >= exact - 1e-9 * np.maximum(exact, 1.0))  # a policy's value is never below J*
+    assert np.all(np.abs(J - exact) <= bound.relative * np.maximum(J, bound.scale) + 1e-12)
+    # the bound from an inexact value (no re-evaluation): it must still contain J*
+    rough = exact * (1 + 1e-3 * rng.standard_normal(ssp.n_states))
+    _, _, loose = certify(ctx, rough, np.where(exact > 0, policy, 0), tol=1.0)
+    assert np.all(np.abs(rough - exact) <= loose.relative * np.maximum(rough, loose.scale) + 1e-12) or (
+        loose.relative >= 1.0
+    )
+
+
+@settings(max_examples=60, deadline=None)
+@given(S=st.integers(2, 9), A=st.integers(1, 3), K=st.integers(1, 3), cyclic=st.booleans(), seed=st.integers(0, 2**16))
+def test_longest_run_is_the_longest_path_through_the_pairs(S, A, K, cyclic, seed):
+    """Against a depth-first recursion over the pairs' support (inf on and before cycles)."""
+    rng = np.random.default_rng(seed)
+    goal = S - 1
+    succ = np.empty((S, A, K), int)
+    for s in range(S):  # forward edges only, unless cyclic: then anywhere
+        lo = 0 if cyclic else min(s + 1, goal)
+        succ[s] = rng.integers(lo, S, (A, K)) if s < goal else goal
+    prob = rng.dirichlet(np.ones(K), (S, A))
+    prob[goal] = 1.0 / K
+    ssp = SSP(succ, prob, np.ones((S, A)) * ~np.eye(S, dtype=bool)[goal][:, None], goal=goal, start=0)
+    pairs = rng.random((S, A)) < 0.6
+    pairs[goal] = False
+    edges = {s: {int(t) for a in np.flatnonzero(pairs[s]) for t in ssp.succ[s, a][ssp.prob[s, a] > 0]}
+             for s in range(S)}  # fmt: skip
+
+    def depth(s, path):
+        if s in path:
+            return np.inf
+        return 0.0 if not edges[s] else 1.0 + max(depth(t, path | {s}) for t in edges[s])
+
+    np.testing.assert_array_equal(longest_run(ssp, pairs), [depth(s, frozenset()) for s in range(S)])
+
+
+@pytest.mark.filterwarnings("ignore:states .* can avoid the goal forever using zero-cost actions")
+def test_a_free_cycle_that_can_last_forever_gets_no_free_run_bound():
+    # the trap is found before any iteration: the reason names the cycles, the values are still right
+    sol = solve(zero_cost_cycle(), Expectation(), on_failure="return")
+    assert sol.status == status.OPTIMAL_INACCURATE and sol.stats.error_bound >= 1.0
+    assert "zero-cost actions form cycles" in sol.message
 
 
 # ----------------------------------------------------------------------------- tiny exits, huge values

@@ -46,6 +46,7 @@ def test_expectation_equals_storms_rmin(name, path, constants, reward, target):
     for method in ("newton", "pi", "vi"):
         sol = solve(ssp, Expectation(), method=method, tol=1e-10, on_failure="return")
         assert np.array_equal(np.isinf(sol.J), np.isinf(ref)), name  # infinite exactly where Storm says so
+        assert sol.status in (status.OPTIMAL, status.ILL_POSED), (method, sol.message)  # certified, zero rewards too
         fin = np.isfinite(ref)
         np.testing.assert_allclose(sol.J[fin], ref[fin], rtol=1e-9, atol=1e-12)
         assert np.all(ssp.available[np.arange(ssp.n_states), sol.policy])  # never a missing action
@@ -55,11 +56,11 @@ def test_readme_example():
     ssp = from_prism(files.prism_mdp_coin_2_2, reward="steps", target="finished")
     assert solve(ssp, "e").value_at() == pytest.approx(48.0, rel=1e-12)
     assert solve(ssp, "cvar:0.7").value_at() > 48.0
-    # a zero-reward choice: the right value (Storm's 138.25), but no certified bound
+    # zero-reward choices: Storm's 138.25, certified relative to max(|J|, 1) by the free-run bound
     fw = from_prism(files.prism_mdp_firewire, constants="delay=3,fast=0.5", reward="time", target="elected")
-    with pytest.raises(ssprisk.ConvergenceError, match="zero cost"):
-        solve(fw, "e")
-    assert solve(fw, "e", on_failure="return").value_at() == pytest.approx(138.25, rel=1e-12)
+    sol = solve(fw, "e")
+    assert sol.status == ssprisk.status.OPTIMAL and "max(|J|, 1)" in sol.message
+    assert sol.value_at() == pytest.approx(138.25, rel=1e-12)
 
 
 def test_from_storm_takes_a_built_model():
@@ -148,6 +149,6 @@ def test_drn_export_is_read_back_by_storm_with_the_same_values(name, tmp_path):
     env.solver().force_soundness = True
     env.solver().min_max().precision = stormpy.Rational(1e-12)
     ref = np.array(stormpy.model_checking(model, prop, environment=env).get_value_vector())
-    ours = solve(ssp, Expectation(), on_failure="return").J  # maze has zero costs: not certified, still exact
+    ours = solve(ssp, Expectation(), on_failure="return").J  # maze has zero costs: certified by the free-run bound
     again = solve(back, Expectation(), on_failure="return").J
     assert np.allclose(ours, ref, rtol=1e-9, atol=0) and np.allclose(again, ours, rtol=1e-12, atol=0)
