@@ -319,7 +319,7 @@ def _robustly_proper(ctx: SolveContext, policy: np.ndarray) -> bool:
     ssp = ctx.ssp
     if isinstance(ctx.risk, Expectation):
         # the envelope is {p}: robustly proper is proper, plain reachability in the policy's graph
-        succ, prob = ssp.policy_kernel(policy)
+        succ, prob = ssp.policy_kernel(policy, trim=True)
         return bool(np.all(reachers(succ, prob, np.ones(ssp.n_states, bool), ssp.is_goal)[ctx.unknown]))
     only = np.zeros((ssp.n_states, ssp.n_actions), bool)
     only[np.arange(ssp.n_states), policy] = True

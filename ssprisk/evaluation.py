@@ -227,7 +227,8 @@ def make_context(
 def worst_case_solve(
     ctx: SolveContext, policy: np.ndarray, q: np.ndarray, x0: np.ndarray | None = None, rtol: float = 1e-13
 ) -> tuple[np.ndarray | None, str]:
-    """Solve :math:`(I - Q) J = c_\\mu` on the unknown states; Q puts ``q`` on the policy's successors.
+    """Solve :math:`(I - Q) J = c_\\mu` on the unknown states; Q puts ``q`` on the policy's successors
+    (shape (S, w), the slots of ``ssp.policy_kernel(policy, trim=True)``).
 
     ``x0`` (shape (S,)) warm-starts an iterative backend, which stops at the relative
     residual ``rtol`` (see :meth:`ssprisk.linalg.AbsorbingSolver.solve`). Returns ``(J, "")``,
@@ -235,7 +236,7 @@ def worst_case_solve(
     the system is singular.
     """
     ssp = ctx.ssp
-    succ, _ = ssp.policy_kernel(policy)
+    succ, _ = ssp.policy_kernel(policy, trim=True)  # q has the policy's width (see policy_values)
     unk = ctx.unknown
     bad = unk & ~reachers(succ, q, unk, ssp.is_goal)
     if bad.any():
@@ -246,7 +247,7 @@ def worst_case_solve(
         )
     idx, A = restricted_system(succ, q, unk)
     b = ssp.cost[idx, policy[idx]]
-    tc = ssp.policy_outcome_cost(policy)
+    tc = ssp.policy_outcome_cost(policy, trim=True)
     if tc is not None:  # the expected outcome cost under the linearizing kernel
         b = b + (q[idx] * tc[idx]).sum(axis=1)
     try:
@@ -292,7 +293,7 @@ def evaluate(
     residuals: list[float] = []
     fallbacks = 0
     if J0 is None:
-        J, reason = worst_case_solve(ctx, policy, ssp.policy_kernel(policy)[1])
+        J, reason = worst_case_solve(ctx, policy, ssp.policy_kernel(policy, trim=True)[1])
         if J is None and "overflow" in reason:
             return IterationRecord(
                 None, policy, 0, residuals, OVERFLOW, f"the policy's values are beyond double precision ({reason})"

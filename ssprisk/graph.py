@@ -174,8 +174,9 @@ def _outside(ssp: SSP, pairs: np.ndarray, in_set: np.ndarray):
     """For flat pairs: P(outside), all positive atoms outside, some positive atom outside."""
     A = ssp.n_actions
     s, a = pairs // A, pairs % A
-    prob = ssp.prob[s, a]
-    out = ~in_set[ssp.succ[s, a]]
+    w = int(ssp.atom_widths[s, a].max())  # the slots beyond hold no probability
+    prob = ssp.prob[s, a, :w]
+    out = ~in_set[ssp.succ[s, a, :w]]
     pos = prob > 0
     return (prob * out).sum(axis=-1), np.all(out | ~pos, axis=-1), np.any(out & pos, axis=-1)
 
@@ -214,11 +215,13 @@ def usable_actions(ssp: SSP, risk: RiskMeasure, finite: np.ndarray) -> np.ndarra
     the finite part, forever. A zero-cost self-loop such as "stay" is never usable.
     """
     S, A = ssp.n_states, ssp.n_actions
-    stay = (ssp.succ == np.arange(S)[:, None, None]) | ~finite[ssp.succ]
-    pos = ssp.prob > 0
-    mass = (ssp.prob * stay).sum(axis=-1)
-    confined = risk.confines(mass.ravel(), np.all(stay | ~pos, axis=-1).ravel(), np.any(stay & pos, axis=-1).ravel())
-    usable = ~confined.reshape(S, A) & finite[:, None] & ssp.available
+    usable = np.empty(S * A, dtype=bool)
+    for b in ssp.pair_blocks():
+        stay = (b.succT == b.pairs // A) | ~finite[b.succT]
+        pos = b.probT > 0
+        mass = (b.probT * stay).sum(axis=0)
+        usable[b.pairs] = ~risk.confines(mass, np.all(stay | ~pos, axis=0), np.any(stay & pos, axis=0))
+    usable = usable.reshape(S, A) & finite[:, None] & ssp.available
     usable[ssp.is_goal] = True
     return usable
 
@@ -249,22 +252,27 @@ def shortest_path_policy(ssp: SSP, allowed: np.ndarray | None = None) -> np.ndar
     the action minimizing the one-step look-ahead c(s, a) + E[d(s')]. On rover-like maps this
     is close to the optimal policy, for a cost of O(S log S).
     """
-    S = ssp.n_states
+    S, A = ssp.n_states, ssp.n_actions
     ok = ssp.available.copy() if allowed is None else allowed & ssp.available
     ok &= ~ssp.is_goal[:, None]
-    main = np.take_along_axis(ssp.succ, ssp.prob.argmax(axis=-1)[..., None], axis=-1)[..., 0]  # (S, A)
-    s_idx, a_idx = np.nonzero(ok)
+    cost = ssp.cost.ravel()
+    main, step = np.empty(S * A, dtype=np.int64), cost.copy()  # the most likely move and its cost
+    for b in ssp.pair_blocks():
+        k, cols = b.probT.argmax(axis=0), np.arange(b.pairs.size)
+        main[b.pairs] = b.succT[k, cols]
+        if b.tcostT is not None:
+            step[b.pairs] += b.tcostT[k, cols]
+    pairs = np.flatnonzero(ok)
     # zero costs would be dropped as missing edges by csgraph; a tiny weight keeps them
-    tc = np.zeros(ssp.succ.shape) if ssp.outcome_cost is None else ssp.outcome_cost
-    main_k = ssp.prob.argmax(axis=-1)[..., None]
-    step = ssp.cost + np.take_along_axis(tc, main_k, axis=-1)[..., 0]  # the cost of the most likely move
-    w = np.maximum(step[s_idx, a_idx], 1e-12)
-    G = sp.csr_array((w, (main[s_idx, a_idx], s_idx)), shape=(S, S))
+    G = sp.csr_array((np.maximum(step[pairs], 1e-12), (main[pairs], pairs // A)), shape=(S, S))
     d = csgraph.dijkstra(G, directed=True, indices=np.flatnonzero(ssp.is_goal), min_only=True)
-    dw = np.where(np.isfinite(d), d, 0.0)
-    look = ssp.cost + np.einsum("sak,sak->sa", ssp.prob, dw[ssp.succ] + tc)
-    reach = np.isfinite(d)[ssp.succ] | (ssp.prob <= 0)
-    look = np.where(ok & np.all(reach, axis=-1), look, np.inf)
+    dw, reached = np.where(np.isfinite(d), d, 0.0), np.isfinite(d)
+    look = np.empty(S * A)
+    for b in ssp.pair_blocks():
+        ahead = dw[b.succT] if b.tcostT is None else dw[b.succT] + b.tcostT
+        reach = np.all(reached[b.succT] | (b.probT <= 0), axis=0)
+        look[b.pairs] = np.where(reach, cost[b.pairs] + (b.probT * ahead).sum(axis=0), np.inf)
+    look = np.where(ok, look.reshape(S, A), np.inf)
     pol = np.argmin(look, axis=1)
     return np.where(np.isfinite(look[np.arange(S), pol]) & np.isfinite(d), pol, -1)
 
@@ -273,7 +281,9 @@ def zero_cost_trap(ssp: SSP, allowed: np.ndarray | None = None) -> np.ndarray:
     """Non-goal states from which zero-cost actions can keep the process off the goal forever.
 
     The greatest set T with: every s in T has an (allowed) action of cost 0 whose successors
-    all lie in T. Empty for the usual SSPs with positive costs (checked first, at no cost).
+    all lie in T. Empty for the usual SSPs with positive costs (checked first, at no cost),
+    and for those whose zero-cost pairs form no cycle (:func:`longest_run`, linear in their
+    transitions; T lies within the states where it is infinite).
     """
     zero = (ssp.cost == 0) & ~ssp.is_goal[:, None]
     if ssp.outcome_cost is not None:
@@ -282,13 +292,14 @@ def zero_cost_trap(ssp: SSP, allowed: np.ndarray | None = None) -> np.ndarray:
         zero &= allowed
     if not zero.any():
         return np.empty(0, dtype=np.int64)
-    T = zero.any(axis=1)
-    while True:
+    T = zero.any(axis=1) & np.isinf(longest_run(ssp, zero))
+    while T.any():
         inside = np.all(T[ssp.succ] | (ssp.prob <= 0), axis=-1)  # (S, A): support within T
         new = T & np.any(zero & inside, axis=1)
         if np.array_equal(new, T):
-            return np.flatnonzero(T)
+            break
         T = new
+    return np.flatnonzero(T)
 
 
 def longest_run(ssp: SSP, pairs: np.ndarray) -> np.ndarray:

@@ -452,6 +452,21 @@ class SSP:
             buckets.append(AtomBucket(idx, *trimmed, tc))
         return tuple(buckets)
 
+    def pair_blocks(self):
+        """Yield :class:`AtomBucket` blocks that cover every pair once, atoms first: the
+        :attr:`atom_buckets`, or one block of the whole padded layout when there are none.
+
+        The one loop for graph computations over all pairs (usable actions, the starting
+        policy): their work is then proportional to the transitions on PRISM-like models.
+        """
+        if self.atom_buckets is not None:
+            yield from self.atom_buckets
+            return
+        K = self.n_successors
+        succT, probT = (a.reshape(K, -1) for a in self.atoms_first)
+        tcT = None if self.outcome_cost_first is None else self.outcome_cost_first.reshape(K, -1)
+        yield AtomBucket(np.arange(self.n_states * self.n_actions), succT, probT, tcT)
+
     @cached_property
     def reverse_pairs(self) -> tuple[np.ndarray, np.ndarray]:
         """CSR-style map from a successor state to the pairs ``(s, a)`` that reach it.
@@ -484,26 +499,41 @@ class SSP:
         """Return the kernel as a list of one CSR array (S, S) per action."""
         return [self.transition_matrix(np.full(self.n_states, a)) for a in range(self.n_actions)]
 
-    def policy_kernel(self, policy) -> tuple[np.ndarray, np.ndarray]:
+    def policy_kernel(self, policy, *, trim: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Successors and probabilities under a stationary policy.
 
         Parameters
         ----------
         policy : array_like of int, shape (S,)
+        trim : bool, optional
+            Keep only the first :meth:`policy_width` slots, beyond which every chosen pair has
+            probability 0 (on PRISM models a policy's rows need a fraction of the padded
+            ``K``). Default: all ``K`` slots.
 
         Returns
         -------
-        succ, prob : ndarray of shape (S, K)
+        succ, prob : ndarray of shape (S, K), or (S, policy_width(policy)) with ``trim``
         """
         policy = self.check_policy(policy)
         rows = np.arange(self.n_states)
+        if trim:
+            w = self.policy_width(policy)
+            return self._succ[rows, policy, :w], self._prob[rows, policy, :w]
         return self._succ[rows, policy], self._prob[rows, policy]
 
-    def policy_outcome_cost(self, policy) -> np.ndarray | None:
-        """The outcome costs of a policy's successor slots, shape (S, K) (None without outcome costs)."""
+    def policy_width(self, policy) -> int:
+        """The number of successor slots a policy's rows need: its largest :attr:`atom_widths`."""
+        policy = self.check_policy(policy)
+        return int(self.atom_widths[np.arange(self.n_states), policy].max())
+
+    def policy_outcome_cost(self, policy, *, trim: bool = False) -> np.ndarray | None:
+        """The outcome costs of a policy's successor slots, shape (S, K) or, with ``trim``, as
+        :meth:`policy_kernel` (None without outcome costs)."""
         if self._tcost is None:
             return None
-        return self._tcost[np.arange(self.n_states), self.check_policy(policy)]
+        policy = self.check_policy(policy)
+        rows = np.arange(self.n_states)
+        return self._tcost[rows, policy, : self.policy_width(policy)] if trim else self._tcost[rows, policy]
 
     def transition_matrix(self, policy, q=None) -> sp.csr_array:
         """The (S, S) transition matrix of a policy, optionally with distorted probabilities.

@@ -318,7 +318,8 @@ def policy_values(
     policy : ndarray of int, shape (n_states,)
     with_q : bool, optional
         Also return the worst-case distributions :math:`q^\star` on the policy's successor
-        slots, shape (n_states, K): the kernel of the exact linearization
+        slots, shape (n_states, w) with ``w = ssp.policy_width(policy)`` (the slots of
+        ``ssp.policy_kernel(policy, trim=True)``): the kernel of the exact linearization
         :math:`\sigma(J') \ge \langle q^\star, J'\rangle` with equality at ``J``.
     warm : ndarray of shape (n_states,), optional
         The measure's restart points for the policy's pairs; updated in place.
@@ -327,12 +328,12 @@ def policy_values(
     -------
     TJ : ndarray of shape (n_states,)
         Zero on the goal.
-    q : ndarray of shape (n_states, K) or None
+    q : ndarray of shape (n_states, w) or None
     """
     rows = np.arange(ssp.n_states)
     if with_q:
-        succ, prob = ssp.policy_kernel(policy)
-        tc = ssp.policy_outcome_cost(policy)
+        succ, prob = ssp.policy_kernel(policy, trim=True)
+        tc = ssp.policy_outcome_cost(policy, trim=True)
         val, q, w = risk.worst_case_kernel(J[succ] if tc is None else J[succ] + tc, prob, warm)
         if w is not None and warm is not None:
             warm[...] = w

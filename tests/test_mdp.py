@@ -40,6 +40,23 @@ def test_constructors_agree_on_random_ssp():
         np.testing.assert_allclose(M.toarray(), P[k])
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_a_trimmed_policy_kernel_drops_only_zero_probability_slots(seed):
+    base = random_ssp(30, 3, 6, seed=seed)  # with six slots of padding added to every pair
+    pad = np.zeros((30, 3, 6))
+    ssp = SSP(np.concatenate([base.succ, pad.astype(int)], -1), np.concatenate([base.prob, pad], -1), base.cost,
+              base.goal, base.start)  # fmt: skip
+    policy = np.random.default_rng(seed).integers(0, ssp.n_actions, ssp.n_states)
+    succ, prob = ssp.policy_kernel(policy)
+    ts, tp = ssp.policy_kernel(policy, trim=True)
+    w = ssp.policy_width(policy)
+    assert ts.shape == tp.shape == (ssp.n_states, w) and w <= ssp.n_successors
+    np.testing.assert_array_equal(ts, succ[:, :w])
+    np.testing.assert_array_equal(tp, prob[:, :w])
+    assert np.all(prob[:, w:] == 0) and np.any(tp[:, -1] > 0)  # nothing lost, nothing to spare
+    np.testing.assert_allclose(tp.sum(axis=1), 1.0)
+
+
 def test_duplicate_successors_are_merged():
     succ = np.array([[[1, 1, 0]], [[1, 1, 1]]])
     prob = np.array([[[0.25, 0.25, 0.5]], [[0.2, 0.3, 0.5]]])
