@@ -81,8 +81,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .graph import Attractor, attractor, graph_escape, reachers, risk_escape, robust_attractor
-from .mdp import SSP, check_ssp
-from .operators import kernel_values, risk_values
+from .mdp import SSP, check_ssp, width_buckets, worth_bucketing
+from .operators import risk_values
 from .risk import Expectation, RiskMeasure, check_risk
 
 __all__ = [
@@ -157,16 +157,16 @@ def _indicator_risk(ssp: SSP, risk: RiskMeasure, k_max: int, *, policy=None, sta
     u = (~ssp.is_goal).astype(np.float64)
     mask = np.ones(ssp.n_states, bool) if states is None else states
     out = [float(u[mask].max()) if mask.any() else 0.0]
-    if policy is not None:  # the policy's atoms, selected once
-        rows, pol = np.arange(ssp.n_states), ssp.check_policy(policy)
-        succT, probT = (a[:, rows, pol] for a in ssp.atoms_first)
-        widths = ssp.atom_widths[rows, pol]
+    if policy is not None:  # the policy's atoms, selected and bucketed by width once
+        blocks = _policy_blocks(ssp, ssp.check_policy(policy))
     best = np.inf
     for k in range(1, k_max + 1):
         if policy is None:
             u_new = np.where(ssp.available, risk_values(ssp, risk, u, outcome_costs=False), -np.inf).max(axis=1)
         else:
-            u_new = kernel_values(risk, u[succT], probT, widths)[0]
+            u_new = np.empty(ssp.n_states)
+            for rows, succT, probT in blocks:
+                u_new[rows] = risk.value_kernel(u[succT], probT)[0]
         u = np.where(ssp.is_goal, 0.0, u_new)
         out.append(float(u[mask].max()) if mask.any() else 0.0)
         if stop is not None and k >= stop[1]:
@@ -176,6 +176,17 @@ def _indicator_risk(ssp: SSP, risk: RiskMeasure, k_max: int, *, policy=None, sta
             if (k + 1) * c_bar >= best:
                 break
     return np.array(out)
+
+
+def _policy_blocks(ssp: SSP, policy: np.ndarray) -> list:
+    """``[(rows, succT, probT)]``: a policy's atoms, trimmed and grouped by width as
+    :func:`ssprisk.operators.kernel_values` groups them (one block when padding is rare)."""
+    rows = np.arange(ssp.n_states)
+    succT, probT = (a[:, rows, policy] for a in ssp.atoms_first)
+    widths, K = ssp.atom_widths[rows, policy], ssp.n_successors
+    if not worth_bucketing(widths, K):
+        return [(rows, succT, probT)]
+    return [(idx, succT[:w, idx], probT[:w, idx]) for w, idx in width_buckets(widths, K)]
 
 
 def _bound_from(u_bar: np.ndarray, c_bar: float, tau_min: int) -> tuple[float, int, np.ndarray]:
