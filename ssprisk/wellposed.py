@@ -82,7 +82,6 @@ import numpy as np
 
 from .graph import Attractor, attractor, graph_escape, reachers, risk_escape, robust_attractor
 from .mdp import SSP, check_ssp, width_buckets, worth_bucketing
-from .operators import risk_values
 from .risk import Expectation, RiskMeasure, check_risk
 
 __all__ = [
@@ -157,17 +156,17 @@ def _indicator_risk(ssp: SSP, risk: RiskMeasure, k_max: int, *, policy=None, sta
     u = (~ssp.is_goal).astype(np.float64)
     mask = np.ones(ssp.n_states, bool) if states is None else states
     out = [float(u[mask].max()) if mask.any() else 0.0]
-    if policy is not None:  # the policy's atoms, selected and bucketed by width once
-        blocks = _policy_blocks(ssp, ssp.check_policy(policy))
+    # the pairs in play (the policy's, or every available one), selected and bucketed by width once
+    S, A = ssp.n_states, ssp.n_actions
+    pairs = np.arange(S) * A + ssp.check_policy(policy) if policy is not None else np.flatnonzero(ssp.available)
+    blocks = _pair_blocks(ssp, pairs)
+    first = np.flatnonzero(np.r_[True, np.diff(pairs // A) != 0])  # each state's first pair
+    values = np.empty(pairs.size)
     best = np.inf
     for k in range(1, k_max + 1):
-        if policy is None:
-            u_new = np.where(ssp.available, risk_values(ssp, risk, u, outcome_costs=False), -np.inf).max(axis=1)
-        else:
-            u_new = np.empty(ssp.n_states)
-            for rows, succT, probT in blocks:
-                u_new[rows] = risk.value_kernel(u[succT], probT)[0]
-        u = np.where(ssp.is_goal, 0.0, u_new)
+        for slots, succT, probT in blocks:
+            values[slots] = risk.value_kernel(u[succT], probT)[0]
+        u = np.where(ssp.is_goal, 0.0, values if policy is not None else np.maximum.reduceat(values, first))
         out.append(float(u[mask].max()) if mask.any() else 0.0)
         if stop is not None and k >= stop[1]:
             c_bar = stop[0]
@@ -178,15 +177,18 @@ def _indicator_risk(ssp: SSP, risk: RiskMeasure, k_max: int, *, policy=None, sta
     return np.array(out)
 
 
-def _policy_blocks(ssp: SSP, policy: np.ndarray) -> list:
-    """``[(rows, succT, probT)]``: a policy's atoms, trimmed and grouped by width as
-    :func:`ssprisk.operators.kernel_values` groups them (one block when padding is rare)."""
-    rows = np.arange(ssp.n_states)
-    succT, probT = (a[:, rows, policy] for a in ssp.atoms_first)
-    widths, K = ssp.atom_widths[rows, policy], ssp.n_successors
+def _pair_blocks(ssp: SSP, pairs: np.ndarray) -> list:
+    """``[(slots, succT, probT)]``: the atoms of the flat ``pairs``, trimmed and grouped by width
+    as :func:`ssprisk.operators.kernel_values` groups them (one block when padding is rare);
+    ``slots`` index ``pairs``. Trailing atoms of probability 0 add exactly 0 to a risk value."""
+    K = ssp.n_successors
+    widths = ssp.atom_widths.ravel()[pairs]
+    flat = [a.reshape(K, -1) for a in ssp.atoms_first]
     if not worth_bucketing(widths, K):
-        return [(rows, succT, probT)]
-    return [(idx, succT[:w, idx], probT[:w, idx]) for w, idx in width_buckets(widths, K)]
+        if pairs.size == flat[0].shape[1]:  # every pair: views, no copy (10^6-cell grids)
+            return [(slice(None), *flat)]
+        return [(slice(None), *(a[:, pairs] for a in flat))]
+    return [(idx, *(a[:w, pairs[idx]] for a in flat)) for w, idx in width_buckets(widths, K)]
 
 
 def _bound_from(u_bar: np.ndarray, c_bar: float, tau_min: int) -> tuple[float, int, np.ndarray]:

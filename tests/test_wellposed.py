@@ -217,3 +217,28 @@ def test_early_stop_of_the_bound_scan_gives_the_full_scans_bound(risk, seed):
     by_policy = _scan_bound(ssp, risk, c.tau, policy=np.where(c.policy >= 0, c.policy, 0))
     expected = min(by_policy, _scan_bound(ssp, risk, c.tau)) if c.all_policies_finite else by_policy
     assert c.bound == pytest.approx(expected, rel=1e-12)
+
+
+def _padded_with_missing_actions(seed: int) -> ssprisk.SSP:
+    """random_ssp where one pair spreads over 16 successors (so the others are padded and the
+    certificate buckets atoms by width) and every third state misses an action (so the
+    all-policies scan skips pairs)."""
+    base = random_ssp(25, 3, 4, seed=seed)
+    succ, prob = np.zeros((25, 3, 16), int), np.zeros((25, 3, 16))
+    succ[:, :, :4], prob[:, :, :4] = base.succ, base.prob
+    succ[0, 0], prob[0, 0] = np.arange(1, 17), 1 / 16
+    available = np.ones((25, 3), bool)
+    available[::3, 1] = False
+    return ssprisk.SSP(succ, prob, base.cost, base.goal, base.start, available=available)
+
+
+@pytest.mark.parametrize("risk", [Expectation(), CVaR(0.7), EVaR(0.7)], ids=lambda r: r.name)
+@pytest.mark.parametrize("seed", range(3))
+def test_the_bound_scan_over_width_buckets_and_missing_actions_is_the_full_scan(risk, seed):
+    ssp = _padded_with_missing_actions(seed)
+    assert ssp.atom_buckets is not None and not ssp.available.all()
+    c = robust_certificate(ssp, risk)
+    assert c.finite
+    by_policy = _scan_bound(ssp, risk, c.tau, policy=np.where(c.policy >= 0, c.policy, 0))
+    expected = min(by_policy, _scan_bound(ssp, risk, c.tau)) if c.all_policies_finite else by_policy
+    assert c.bound == pytest.approx(expected, rel=1e-12)
