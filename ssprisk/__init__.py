@@ -6,7 +6,7 @@ risk-averse Bellman solvers, a correct well-posedness certificate, the paper's
 difference-convex programs, and the rover experiment of its Table 1.
 
 The modules form layers, each importing only from the ones above it in this list:
-``errors``, ``status``, ``outputs``, ``progress`` → ``validation``, ``records`` → ``mdp`` → ``risk`` →
+``errors``, ``status``, ``outputs``, ``progress`` → ``validation``, ``records``, ``atoms`` → ``mdp`` → ``risk`` →
 ``linalg`` → ``operators`` → ``graph`` → ``wellposed`` → ``solution`` → ``settings`` → ``evaluation`` →
 ``certification`` → ``solvers`` → ``dcp`` → ``api`` → ``io``, ``gridworld``, ``rover``, ``simulate``,
 ``examples`` → ``sweep`` → ``experiments``, ``variants`` → ``figures`` → ``cli``.

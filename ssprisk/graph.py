@@ -267,11 +267,16 @@ def shortest_path_policy(ssp: SSP, allowed: np.ndarray | None = None) -> np.ndar
     G = sp.csr_array((np.maximum(step[pairs], 1e-12), (main[pairs], pairs // A)), shape=(S, S))
     d = csgraph.dijkstra(G, directed=True, indices=np.flatnonzero(ssp.is_goal), min_only=True)
     dw, reached = np.where(np.isfinite(d), d, 0.0), np.isfinite(d)
-    look = np.empty(S * A)
-    for b in ssp.pair_blocks():
-        ahead = dw[b.succT] if b.tcostT is None else dw[b.succT] + b.tcostT
-        reach = np.all(reached[b.succT] | (b.probT <= 0), axis=0)
-        look[b.pairs] = np.where(reach, cost[b.pairs] + (b.probT * ahead).sum(axis=0), np.inf)
+    if ssp.atom_buckets is None:  # uniform widths: the padded layout, summed along its contiguous last axis
+        tc = 0.0 if ssp.outcome_cost is None else ssp.outcome_cost
+        look = ssp.cost + np.einsum("sak,sak->sa", ssp.prob, dw[ssp.succ] + tc)
+        look = np.where(np.all(reached[ssp.succ] | (ssp.prob <= 0), axis=-1), look, np.inf)
+    else:
+        look = np.empty(S * A)
+        for b in ssp.atom_buckets:
+            ahead = dw[b.succT] if b.tcostT is None else dw[b.succT] + b.tcostT
+            reach = np.all(reached[b.succT] | (b.probT <= 0), axis=0)
+            look[b.pairs] = np.where(reach, cost[b.pairs] + (b.probT * ahead).sum(axis=0), np.inf)
     look = np.where(ok, look.reshape(S, A), np.inf)
     pol = np.argmin(look, axis=1)
     return np.where(np.isfinite(look[np.arange(S), pol]) & np.isfinite(d), pol, -1)

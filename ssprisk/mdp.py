@@ -26,12 +26,12 @@ two SSPs built from the same kernel through different constructors are identical
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
 
+from .atoms import BUCKET_MIN_PADDING, AtomBucket, width_buckets, worth_bucketing
 from .errors import InvalidSSPError
 from .records import transition_arrays
 from .validation import (
@@ -49,49 +49,6 @@ from .validation import (
 )
 
 __all__ = ["SSP", "AtomBucket", "BUCKET_MIN_PADDING", "check_ssp", "width_buckets", "worth_bucketing"]
-
-
-#: :attr:`SSP.atom_buckets` are used when the padded (K, S, A) layout holds at least this many
-#: times the slots that the pairs' atom widths need.
-BUCKET_MIN_PADDING = 2.0
-
-
-def worth_bucketing(widths: np.ndarray, K: int) -> bool:
-    """Whether ``K`` padded atoms hold at least :data:`BUCKET_MIN_PADDING` times the slots that
-    pairs of these atom widths need (then :func:`width_buckets` pays off)."""
-    return K > 2 and widths.size > 0 and K * widths.size >= BUCKET_MIN_PADDING * float(widths.sum())
-
-
-def width_buckets(widths: np.ndarray, K: int):
-    r"""Yield ``(w, idx)``: the flat indices ``idx`` of the widths in :math:`(w/2, w]`, for
-    :math:`w = 1, 2, 4, \ldots` (the last one capped at ``K``); empty buckets are skipped."""
-    lo, width = 0, 1
-    while lo < K:
-        hi = min(width, K)
-        idx = np.flatnonzero((widths > lo) & (widths <= hi))
-        if idx.size:
-            yield hi, idx
-        lo, width = hi, 2 * width
-
-
-@dataclass(frozen=True)
-class AtomBucket:
-    """Pairs of similar atom width, trimmed to ``w`` atoms (see :attr:`SSP.atom_buckets`).
-
-    Attributes
-    ----------
-    pairs : ndarray of int, shape (n,)
-        Flat pair indices ``s * A + a``.
-    succT, probT : ndarray of shape (w, n)
-        Their first ``w`` successors and probabilities, atoms first.
-    tcostT : ndarray of shape (w, n) or None
-        Their outcome costs.
-    """
-
-    pairs: np.ndarray
-    succT: np.ndarray
-    probT: np.ndarray
-    tcostT: np.ndarray | None = None
 
 
 class SSP:
@@ -466,6 +423,34 @@ class SSP:
         succT, probT = (a.reshape(K, -1) for a in self.atoms_first)
         tcT = None if self.outcome_cost_first is None else self.outcome_cost_first.reshape(K, -1)
         yield AtomBucket(np.arange(self.n_states * self.n_actions), succT, probT, tcT)
+
+    def pair_atoms(self, pairs: np.ndarray, *, outcome_costs: bool = False) -> list:
+        """The atoms of some pairs, trimmed and grouped by width as :attr:`atom_buckets` groups them.
+
+        Parameters
+        ----------
+        pairs : ndarray of int, shape (n,)
+            Flat pair indices ``s * A + a`` (e.g. a policy's, or the available ones).
+        outcome_costs : bool, optional
+            Also return the outcome costs (None without them).
+
+        Returns
+        -------
+        list of ``(slots, succT, probT, tcT)``
+            ``slots`` (an index array or a slice) selects entries of ``pairs``; ``succT``,
+            ``probT`` (and ``tcT``) have shape (w, len(slots)), atoms first. One block (views
+            when ``pairs`` is every pair) when padding is rare. Trailing atoms of probability
+            0 add exactly 0 to every risk value, so the blocks give the padded layout's values.
+        """
+        K = self.n_successors
+        widths = self.atom_widths.ravel()[pairs]
+        flat = [a.reshape(K, -1) for a in self.atoms_first]
+        flat.append(self.outcome_cost_first.reshape(K, -1) if outcome_costs and self._tcost is not None else None)
+        if not worth_bucketing(widths, K):
+            if pairs.size == flat[0].shape[1]:  # every pair, in order: views, no copy (10^6-cell grids)
+                return [(slice(None), *flat)]
+            return [(slice(None), *(None if a is None else a[:, pairs] for a in flat))]
+        return [(idx, *(None if a is None else a[:w, pairs[idx]] for a in flat)) for w, idx in width_buckets(widths, K)]
 
     @cached_property
     def reverse_pairs(self) -> tuple[np.ndarray, np.ndarray]:

@@ -147,11 +147,16 @@ def risk_values(
     succT, probT = ssp.atoms_first
     tcT = ssp.outcome_cost_first if outcome_costs else None
     widths = ssp.atom_widths
-    if policy is not None:
-        rows = np.arange(ssp.n_states)
-        succT, probT, widths = succT[:, rows, policy], probT[:, rows, policy], widths[rows, policy]
-        tcT = None if tcT is None else tcT[:, rows, policy]
-    elif states is not None:
+    if policy is not None:  # the policy's atoms only, trimmed by width
+        val = np.empty(ssp.n_states)
+        for slots, sT, pT, tT in ssp.pair_atoms(np.arange(ssp.n_states) * ssp.n_actions + policy, outcome_costs=True):
+            v, w = risk.value_kernel(J[sT] if tT is None or not outcome_costs else J[sT] + tT, pT,
+                                     None if warm is None else warm[slots])  # fmt: skip
+            val[slots] = v
+            if w is not None and warm is not None:
+                warm[slots] = w
+        return val
+    if states is not None:
         succT, probT, widths = succT[:, states], probT[:, states], widths[states]
         tcT = None if tcT is None else tcT[:, states]
     if policy is None and states is None and ssp.atom_buckets is not None:

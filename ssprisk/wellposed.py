@@ -81,7 +81,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .graph import Attractor, attractor, graph_escape, reachers, risk_escape, robust_attractor
-from .mdp import SSP, check_ssp, width_buckets, worth_bucketing
+from .mdp import SSP, check_ssp
 from .risk import Expectation, RiskMeasure, check_risk
 
 __all__ = [
@@ -159,12 +159,12 @@ def _indicator_risk(ssp: SSP, risk: RiskMeasure, k_max: int, *, policy=None, sta
     # the pairs in play (the policy's, or every available one), selected and bucketed by width once
     S, A = ssp.n_states, ssp.n_actions
     pairs = np.arange(S) * A + ssp.check_policy(policy) if policy is not None else np.flatnonzero(ssp.available)
-    blocks = _pair_blocks(ssp, pairs)
+    blocks = ssp.pair_atoms(pairs)
     first = np.flatnonzero(np.r_[True, np.diff(pairs // A) != 0])  # each state's first pair
     values = np.empty(pairs.size)
     best = np.inf
     for k in range(1, k_max + 1):
-        for slots, succT, probT in blocks:
+        for slots, succT, probT, _ in blocks:
             values[slots] = risk.value_kernel(u[succT], probT)[0]
         u = np.where(ssp.is_goal, 0.0, values if policy is not None else np.maximum.reduceat(values, first))
         out.append(float(u[mask].max()) if mask.any() else 0.0)
@@ -175,20 +175,6 @@ def _indicator_risk(ssp: SSP, risk: RiskMeasure, k_max: int, *, policy=None, sta
             if (k + 1) * c_bar >= best:
                 break
     return np.array(out)
-
-
-def _pair_blocks(ssp: SSP, pairs: np.ndarray) -> list:
-    """``[(slots, succT, probT)]``: the atoms of the flat ``pairs``, trimmed and grouped by width
-    as :func:`ssprisk.operators.kernel_values` groups them (one block when padding is rare);
-    ``slots`` index ``pairs``. Trailing atoms of probability 0 add exactly 0 to a risk value."""
-    K = ssp.n_successors
-    widths = ssp.atom_widths.ravel()[pairs]
-    flat = [a.reshape(K, -1) for a in ssp.atoms_first]
-    if not worth_bucketing(widths, K):
-        if pairs.size == flat[0].shape[1]:  # every pair: views, no copy (10^6-cell grids)
-            return [(slice(None), *flat)]
-        return [(slice(None), *(a[:, pairs] for a in flat))]
-    return [(idx, *(a[:w, pairs[idx]] for a in flat)) for w, idx in width_buckets(widths, K)]
 
 
 def _bound_from(u_bar: np.ndarray, c_bar: float, tau_min: int) -> tuple[float, int, np.ndarray]:
@@ -427,7 +413,10 @@ def _finite_set(ssp: SSP, escape) -> tuple[Attractor, np.ndarray, np.ndarray]:
     while True:
         att = attractor(ssp, escape, mode="some", allowed=allowed)
         F = att.layer_of >= 0
-        new_allowed = np.all(F[ssp.succ] | (ssp.prob <= 0), axis=-1) & F[:, None] & ssp.available
+        supported = np.empty(ssp.n_states * ssp.n_actions, dtype=bool)
+        for b in ssp.pair_blocks():
+            supported[b.pairs] = np.all(F[b.succT] | (b.probT <= 0), axis=0)
+        new_allowed = supported.reshape(F.size, -1) & F[:, None] & ssp.available
         new_allowed[ssp.is_goal] = ssp.available[ssp.is_goal]
         if np.array_equal(new_allowed, allowed):
             return att, F, allowed

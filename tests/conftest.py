@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from hypothesis import settings
 
-from ssprisk import CVaR, EVaR, Expectation, MeanSemideviation, WorstCase
-from ssprisk.examples import one_state_example
+from ssprisk import SSP, CVaR, EVaR, Expectation, MeanSemideviation, WorstCase
+from ssprisk.examples import one_state_example, random_ssp
 from ssprisk.rover import paper_grid
 
 settings.register_profile("ssprisk", derandomize=True, deadline=None, print_blob=True)
@@ -51,3 +51,13 @@ def one_state():
 def rover4x5():
     """The 4x5 rover grid of Table 1."""
     return paper_grid(4, 5)
+
+
+def varied_widths(seed: int, available=None):
+    """``ssprisk.examples.random_ssp(25, 3, 4)`` where one pair spreads over 16 successors, so the
+    others are padded 4x and the SSP groups its pairs by atom width (``SSP.atom_buckets``)."""
+    base = random_ssp(25, 3, 4, seed=seed)
+    succ, prob = np.zeros((25, 3, 16), int), np.zeros((25, 3, 16))
+    succ[:, :, :4], prob[:, :, :4] = base.succ, base.prob
+    succ[0, 0], prob[0, 0] = np.arange(1, 17), 1 / 16
+    return SSP(succ, prob, base.cost, base.goal, base.start, available=available)

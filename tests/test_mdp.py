@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from conftest import varied_widths
 
 import ssprisk
 from ssprisk import SSP, InvalidSSPError
@@ -55,6 +56,27 @@ def test_a_trimmed_policy_kernel_drops_only_zero_probability_slots(seed):
     np.testing.assert_array_equal(tp, prob[:, :w])
     assert np.all(prob[:, w:] == 0) and np.any(tp[:, -1] > 0)  # nothing lost, nothing to spare
     np.testing.assert_allclose(tp.sum(axis=1), 1.0)
+
+
+@pytest.mark.parametrize("varied", [False, True])
+def test_pair_atoms_and_pair_blocks_hold_every_atom_of_their_pairs_once(varied):
+    ssp = varied_widths(0) if varied else random_ssp(25, 3, 4, seed=0)
+    assert (ssp.atom_buckets is not None) == varied
+    S, A, K = ssp.succ.shape
+    pairs = np.random.default_rng(1).choice(S * A, 40, replace=False)
+    for chosen, blocks in [(pairs, ssp.pair_atoms(pairs)), (np.arange(S * A), ssp.pair_atoms(np.arange(S * A)))]:
+        seen = np.zeros(chosen.size, int)
+        for slots, succT, probT, tcT in blocks:
+            sel = np.arange(chosen.size)[slots]
+            seen[sel] += 1
+            w = succT.shape[0]
+            full_s, full_p = ssp.succ.reshape(S * A, K)[chosen[sel]], ssp.prob.reshape(S * A, K)[chosen[sel]]
+            np.testing.assert_array_equal(succT.T, full_s[:, :w])
+            np.testing.assert_array_equal(probT.T, full_p[:, :w])
+            assert np.all(full_p[:, w:] == 0) and tcT is None
+        assert np.all(seen == 1)
+    covered = np.concatenate([b.pairs for b in ssp.pair_blocks()])
+    np.testing.assert_array_equal(np.sort(covered), np.arange(S * A))
 
 
 def test_duplicate_successors_are_merged():

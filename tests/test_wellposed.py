@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from conftest import varied_widths
 
 import ssprisk
 from ssprisk import (
@@ -220,16 +221,11 @@ def test_early_stop_of_the_bound_scan_gives_the_full_scans_bound(risk, seed):
 
 
 def _padded_with_missing_actions(seed: int) -> ssprisk.SSP:
-    """random_ssp where one pair spreads over 16 successors (so the others are padded and the
-    certificate buckets atoms by width) and every third state misses an action (so the
-    all-policies scan skips pairs)."""
-    base = random_ssp(25, 3, 4, seed=seed)
-    succ, prob = np.zeros((25, 3, 16), int), np.zeros((25, 3, 16))
-    succ[:, :, :4], prob[:, :, :4] = base.succ, base.prob
-    succ[0, 0], prob[0, 0] = np.arange(1, 17), 1 / 16
+    """:func:`conftest.varied_widths` (the certificate buckets atoms by width) where every third
+    state misses an action (the all-policies scan skips pairs)."""
     available = np.ones((25, 3), bool)
     available[::3, 1] = False
-    return ssprisk.SSP(succ, prob, base.cost, base.goal, base.start, available=available)
+    return varied_widths(seed, available)
 
 
 @pytest.mark.parametrize("risk", [Expectation(), CVaR(0.7), EVaR(0.7)], ids=lambda r: r.name)
