@@ -246,6 +246,26 @@ def test_the_free_run_bound_holds_for_suboptimal_policies_and_values(n, p, q, da
     )
 
 
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**16), which=st.integers(0, 2), free=st.floats(0.2, 0.8))
+def test_the_free_run_bound_contains_the_brute_force_optimum(seed, which, free):
+    """Random models with free pairs (cycles among them included, through random_ssp's backward
+    atom): the bound from any robustly proper policy and perturbed values contains J*, and the
+    solver's answer is certified and equals the enumeration over all policies."""
+    risk = [Expectation(), CVaR(0.7), EVaR(0.7)][which]
+    base = random_ssp(7, 2, 3, seed=seed)
+    rng = np.random.default_rng(seed)
+    ssp = SSP(base.succ, base.prob, base.cost * (rng.random(base.cost.shape) > free), base.goal, base.start)
+    exact, n_finite = ssprisk.solvers.brute_force(ssp, risk)
+    assert n_finite == 2**6  # forward mass >= 0.75 > 1 - eps: every policy is robustly proper
+    ctx = make_context(ssp, risk, check_wellposed=True, on_failure="return")
+    J, _, bound = certify(ctx, exact * rng.uniform(0.9, 1.1, ssp.n_states), rng.integers(0, 2, ssp.n_states))
+    assert np.all(np.abs(J - exact) <= bound.relative * np.maximum(J, bound.scale) + 1e-9)
+    sol = solve(ssp, risk)
+    assert sol.status == status.OPTIMAL
+    np.testing.assert_allclose(sol.J, exact, rtol=1e-8, atol=1e-9)
+
+
 @settings(max_examples=60, deadline=None)
 @given(S=st.integers(2, 9), A=st.integers(1, 3), K=st.integers(1, 3), cyclic=st.booleans(), seed=st.integers(0, 2**16))
 def test_longest_run_is_the_longest_path_through_the_pairs(S, A, K, cyclic, seed):
