@@ -282,7 +282,7 @@ def _free_run(ctx: SolveContext, free: np.ndarray) -> np.ndarray | None:
     of :math:`g \leftarrow \max_a (1 + \rho_{s,a}(c + g))` over the free pairs from 0, then
     the inflated iterate :math:`(1 + \delta) g + \delta` is kept if it is a super-solution.
     """
-    key = ("free_run", hash(np.packbits(free).tobytes()))
+    key = ("free_run", np.packbits(free).tobytes())  # the mask itself: an exact key
     if key not in ctx.memo:
         g = longest_run(ctx.ssp, free)
         g[~ctx.unknown] = 0.0

@@ -447,7 +447,7 @@ class SSP:
         flat = [a.reshape(K, -1) for a in self.atoms_first]
         flat.append(self.outcome_cost_first.reshape(K, -1) if outcome_costs and self._tcost is not None else None)
         if not worth_bucketing(widths, K):
-            if pairs.size == flat[0].shape[1]:  # every pair, in order: views, no copy (10^6-cell grids)
+            if np.array_equal(pairs, np.arange(flat[0].shape[1])):  # every pair, in order: views (10^6-cell grids)
                 return [(slice(None), *flat)]
             return [(slice(None), *(None if a is None else a[:, pairs] for a in flat))]
         return [(idx, *(None if a is None else a[:w, pairs[idx]] for a in flat)) for w, idx in width_buckets(widths, K)]

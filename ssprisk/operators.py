@@ -149,9 +149,9 @@ def risk_values(
     widths = ssp.atom_widths
     if policy is not None:  # the policy's atoms only, trimmed by width
         val = np.empty(ssp.n_states)
-        for slots, sT, pT, tT in ssp.pair_atoms(np.arange(ssp.n_states) * ssp.n_actions + policy, outcome_costs=True):
-            v, w = risk.value_kernel(J[sT] if tT is None or not outcome_costs else J[sT] + tT, pT,
-                                     None if warm is None else warm[slots])  # fmt: skip
+        pairs = np.arange(ssp.n_states) * ssp.n_actions + policy
+        for slots, sT, pT, tT in ssp.pair_atoms(pairs, outcome_costs=outcome_costs):
+            v, w = risk.value_kernel(J[sT] if tT is None else J[sT] + tT, pT, None if warm is None else warm[slots])
             val[slots] = v
             if w is not None and warm is not None:
                 warm[slots] = w

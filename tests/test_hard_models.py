@@ -240,10 +240,8 @@ def test_the_free_run_bound_holds_for_suboptimal_policies_and_values(n, p, q, da
     assert np.all(np.abs(J - exact) <= bound.relative * np.maximum(J, bound.scale) + 1e-12)
     # the bound from an inexact value (no re-evaluation): it must still contain J*
     rough = exact * (1 + 1e-3 * rng.standard_normal(ssp.n_states))
-    _, _, loose = certify(ctx, rough, np.where(exact > 0, policy, 0), tol=1.0)
-    assert np.all(np.abs(rough - exact) <= loose.relative * np.maximum(rough, loose.scale) + 1e-12) or (
-        loose.relative >= 1.0
-    )
+    Jr, _, loose = certify(ctx, rough, policy, tol=1.0)  # Jr is rough itself when that is already certified
+    assert loose.relative >= 1.0 or np.all(np.abs(Jr - exact) <= loose.relative * np.maximum(Jr, loose.scale) + 1e-12)
 
 
 @settings(max_examples=25, deadline=None)
