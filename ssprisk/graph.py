@@ -5,7 +5,8 @@ One routine each, used by every layer above:
 * :func:`reachers`: which states reach a target set in a weighted graph (a BFS);
 * :func:`attractor`: the backward attractor of the goal for a pair test (plain reachability,
   :func:`graph_escape`, or the robust test of a risk envelope, :func:`risk_escape`), with its
-  layers and an attracting policy; :func:`robust_attractor` is the public form;
+  layers and an attracting policy; :func:`robust_attractor` is the public form, and
+  :func:`reach_attractor` the same for plain reachability by one BFS;
 * :func:`shortest_path_policy`: the greedy policy of the deterministic shortest-path
   distances (Dijkstra), the solvers' starting policy;
 * :func:`usable_actions`: the pairs a robustly proper policy can use;
@@ -23,13 +24,14 @@ import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
 
 from .mdp import SSP, check_ssp
-from .risk import RiskMeasure, check_risk
+from .risk import Expectation, RiskMeasure, check_risk
 
 __all__ = [
     "Attractor",
     "attractor",
     "graph_escape",
     "longest_run",
+    "reach_attractor",
     "risk_escape",
     "robust_attractor",
     "reachers",
@@ -170,6 +172,46 @@ def attractor(ssp: SSP, escape, *, mode: str, allowed: np.ndarray | None = None)
     return Attractor(layers=tuple(layers), layer_of=layer_of, policy=policy)
 
 
+def reach_attractor(ssp: SSP, allowed: np.ndarray | None = None) -> Attractor:
+    """:func:`attractor` with :func:`graph_escape` and ``mode="some"``, by one breadth-first search.
+
+    A state joins layer :math:`k` when some allowed pair has a positive successor in layer
+    :math:`k - 1`, so its layer is its BFS distance from the goal in the reversed graph of the
+    allowed pairs (``scipy.sparse.csgraph``, no per-layer Python loop). The policy is the one
+    :func:`attractor` picks: among the pairs with a successor in an earlier layer, the least
+    mass outside the earlier layers, then the lowest action. The expectation's robust
+    attractor (its envelope is the nominal kernel) is this one.
+    """
+    S, A = ssp.n_states, ssp.n_actions
+    allowed = ssp.available if allowed is None else allowed & ssp.available
+    allowed = allowed & ~ssp.is_goal[:, None]
+    src, dst = [], []
+    for b in ssp.pair_blocks():
+        keep = (b.probT > 0) & allowed.ravel()[b.pairs]
+        src.append(np.broadcast_to(b.pairs // A, b.succT.shape)[keep])
+        dst.append(b.succT[keep])
+    src, dst = np.concatenate(src), np.concatenate(dst)
+    back = sp.csr_array((np.ones(src.size, dtype=np.int8), (dst, src)), shape=(S, S))  # successor -> source
+    dist = csgraph.dijkstra(back, directed=True, unweighted=True, indices=np.flatnonzero(ssp.is_goal),
+                                 min_only=True)  # fmt: skip
+    layer = np.where(np.isfinite(dist), dist, np.inf)
+    score = np.full(S * A, np.inf)
+    for b in ssp.pair_blocks():
+        earlier = layer[b.succT] < layer[b.pairs // A]  # in the set when the pair's state joined
+        ok = np.any(earlier & (b.probT > 0), axis=0) & allowed.ravel()[b.pairs]
+        score[b.pairs] = np.where(ok, (b.probT * ~earlier).sum(axis=0), np.inf)
+    score = score.reshape(S, A)
+    policy = np.argmin(score, axis=1)
+    policy = np.where(np.isfinite(score[np.arange(S), policy]), policy, -1)
+    policy[ssp.is_goal] = 0
+    layer_of = np.where(np.isfinite(layer), layer, -1).astype(np.int64)
+    order = np.argsort(layer_of, kind="stable")
+    order = order[layer_of[order] >= 0]
+    counts = np.bincount(layer_of[order])
+    layers = tuple(np.split(order, np.cumsum(counts)[:-1]))
+    return Attractor(layers=layers, layer_of=layer_of, policy=policy)
+
+
 def _outside(ssp: SSP, pairs: np.ndarray, in_set: np.ndarray):
     """For flat pairs: P(outside), all positive atoms outside, some positive atom outside."""
     A = ssp.n_actions
@@ -241,7 +283,9 @@ def robust_attractor(ssp: SSP, risk: RiskMeasure, *, mode: str = "some", allowed
     allowed : ndarray of bool, shape (S, A), optional
         Actions that may be used (default: all).
     """
-    return attractor(check_ssp(ssp), risk_escape(ssp, check_risk(risk)), mode=mode, allowed=allowed)
+    if isinstance(check_risk(risk), Expectation) and mode == "some":  # plain reachability: one BFS
+        return reach_attractor(check_ssp(ssp), allowed)
+    return attractor(check_ssp(ssp), risk_escape(ssp, risk), mode=mode, allowed=allowed)
 
 
 def shortest_path_policy(ssp: SSP, allowed: np.ndarray | None = None) -> np.ndarray:

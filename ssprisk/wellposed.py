@@ -366,7 +366,7 @@ def robust_certificate(
     False
     """
     escape = risk_escape(check_ssp(ssp), check_risk(risk))
-    att, F, allowed = _finite_set(ssp, escape)
+    att, F, allowed = _finite_set(ssp, risk)
     finite = bool(F.all())
     # The all-policies verdict costs a second attractor; the solvers (bound=False) skip it.
     att_all = attractor(ssp, escape, mode="all") if bound else None
@@ -404,14 +404,14 @@ def _traps(ssp: SSP, F: np.ndarray) -> np.ndarray:
     return np.flatnonzero(~reach & ~F)
 
 
-def _finite_set(ssp: SSP, escape) -> tuple[Attractor, np.ndarray, np.ndarray]:
+def _finite_set(ssp: SSP, risk: RiskMeasure) -> tuple[Attractor, np.ndarray, np.ndarray]:
     """The largest F whose robust attractor, using only actions supported in F, covers F.
 
     Returns the attractor, the mask F and the allowed actions (those supported in F).
     """
     allowed = ssp.available
     while True:
-        att = attractor(ssp, escape, mode="some", allowed=allowed)
+        att = robust_attractor(ssp, risk, mode="some", allowed=allowed)
         F = att.layer_of >= 0
         supported = np.empty(ssp.n_states * ssp.n_actions, dtype=bool)
         for b in ssp.pair_blocks():

@@ -19,6 +19,7 @@ from ssprisk import (
     value_iteration,
 )
 from ssprisk.examples import chain_ssp, one_state_example, random_ssp
+from ssprisk.graph import attractor, graph_escape, robust_attractor
 
 
 # ----------------------------------------------------------------------------- the one-state example
@@ -238,3 +239,19 @@ def test_the_bound_scan_over_width_buckets_and_missing_actions_is_the_full_scan(
     by_policy = _scan_bound(ssp, risk, c.tau, policy=np.where(c.policy >= 0, c.policy, 0))
     expected = min(by_policy, _scan_bound(ssp, risk, c.tau)) if c.all_policies_finite else by_policy
     assert c.bound == pytest.approx(expected, rel=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_bfs_attractor_of_the_expectation_is_the_layered_one(seed):
+    """reach_attractor (one BFS) against the general per-layer attractor with plain reachability:
+    the same layers, the same policy (least mass outside, then the lowest action)."""
+    rng = np.random.default_rng(seed)
+    for ssp in (random_ssp(30, 3, 4, seed=seed), varied_widths(seed)):
+        for allowed in (None, rng.random((ssp.n_states, ssp.n_actions)) < 0.6):
+            general = attractor(ssp, graph_escape(ssp), mode="some", allowed=allowed)
+            fast = robust_attractor(ssp, Expectation(), allowed=allowed)
+            assert len(fast.layers) == len(general.layers)
+            for a, b in zip(fast.layers, general.layers, strict=True):
+                np.testing.assert_array_equal(a, b)
+            np.testing.assert_array_equal(fast.layer_of, general.layer_of)
+            np.testing.assert_array_equal(fast.policy, general.policy)
