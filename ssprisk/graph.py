@@ -191,7 +191,7 @@ def reach_attractor(ssp: SSP, allowed: np.ndarray | None = None) -> Attractor:
         src.append(np.broadcast_to(b.pairs // A, b.succT.shape)[keep])
         dst.append(b.succT[keep])
     src, dst = np.concatenate(src), np.concatenate(dst)
-    back = sp.csr_array((np.ones(src.size, dtype=np.int8), (dst, src)), shape=(S, S))  # successor -> source
+    back = sp.csr_array((np.ones(src.size, dtype=np.float32), (dst, src)), shape=(S, S))  # successor -> source
     dist = csgraph.dijkstra(back, directed=True, unweighted=True, indices=np.flatnonzero(ssp.is_goal),
                                  min_only=True)  # fmt: skip
     layer = np.where(np.isfinite(dist), dist, np.inf)
@@ -373,7 +373,7 @@ def longest_run(ssp: SSP, pairs: np.ndarray) -> np.ndarray:
     s_idx, a_idx = np.nonzero(pairs)
     pos = (ssp.prob[s_idx, a_idx] > 0).ravel()
     src, dst = np.repeat(s_idx, K)[pos], ssp.succ[s_idx, a_idx].ravel()[pos]
-    edges = sp.csr_array((np.ones(src.size, dtype=np.int8), (src, dst)), shape=(S, S))
+    edges = sp.csr_array((np.ones(src.size, dtype=np.float32), (src, dst)), shape=(S, S))
     edges.sum_duplicates()
     remaining = np.diff(edges.indptr).astype(np.int64)  # distinct successors not yet placed
     back = edges.T.tocsr()
