@@ -192,9 +192,8 @@ def reach_attractor(ssp: SSP, allowed: np.ndarray | None = None) -> Attractor:
         dst.append(b.succT[keep])
     src, dst = np.concatenate(src), np.concatenate(dst)
     back = sp.csr_array((np.ones(src.size, dtype=np.float32), (dst, src)), shape=(S, S))  # successor -> source
-    dist = csgraph.dijkstra(back, directed=True, unweighted=True, indices=np.flatnonzero(ssp.is_goal),
-                                 min_only=True)  # fmt: skip
-    layer = np.where(np.isfinite(dist), dist, np.inf)
+    goals = np.flatnonzero(ssp.is_goal)
+    layer = csgraph.dijkstra(back, directed=True, unweighted=True, indices=goals, min_only=True)  # inf: unreached
     score = np.full(S * A, np.inf)
     for b in ssp.pair_blocks():
         earlier = layer[b.succT] < layer[b.pairs // A]  # in the set when the pair's state joined
