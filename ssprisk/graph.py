@@ -185,13 +185,7 @@ def reach_attractor(ssp: SSP, allowed: np.ndarray | None = None) -> Attractor:
     S, A = ssp.n_states, ssp.n_actions
     allowed = ssp.available if allowed is None else allowed & ssp.available
     allowed = allowed & ~ssp.is_goal[:, None]
-    src, dst = [], []
-    for b in ssp.pair_blocks():
-        keep = (b.probT > 0) & allowed.ravel()[b.pairs]
-        src.append(np.broadcast_to(b.pairs // A, b.succT.shape)[keep])
-        dst.append(b.succT[keep])
-    src, dst = np.concatenate(src), np.concatenate(dst)
-    back = sp.csr_array((np.ones(src.size, dtype=np.float32), (dst, src)), shape=(S, S))  # successor -> source
+    back = _pair_graph(ssp, allowed).T.tocsr()  # successor -> source
     goals = np.flatnonzero(ssp.is_goal)
     layer = csgraph.dijkstra(back, directed=True, unweighted=True, indices=goals, min_only=True)  # inf: unreached
     score = np.full(S * A, np.inf)
@@ -209,6 +203,23 @@ def reach_attractor(ssp: SSP, allowed: np.ndarray | None = None) -> Attractor:
     counts = np.bincount(layer_of[order])
     layers = tuple(np.split(order, np.cumsum(counts)[:-1]))
     return Attractor(layers=layers, layer_of=layer_of, policy=policy)
+
+
+def _pair_graph(ssp: SSP, pairs: np.ndarray) -> sp.csr_array:
+    """The state graph of some pairs, shape (S, S): an entry ``s -> s'`` (value 1, duplicates
+    merged) when a pair of ``pairs`` (bool, shape (S, A)) moves from ``s`` to ``s'`` with positive
+    probability. Built from their atoms only (:meth:`ssprisk.SSP.pair_atoms`)."""
+    S, A = ssp.n_states, ssp.n_actions
+    chosen = np.flatnonzero(pairs)
+    src, dst = [], []
+    for slots, succT, probT, _ in ssp.pair_atoms(chosen):
+        pos = probT > 0
+        src.append(np.broadcast_to(chosen[slots] // A, succT.shape)[pos])
+        dst.append(succT[pos])
+    src, dst = np.concatenate(src), np.concatenate(dst)
+    edges = sp.csr_array((np.ones(src.size, dtype=np.float32), (src, dst)), shape=(S, S))
+    edges.sum_duplicates()
+    return edges
 
 
 def _outside(ssp: SSP, pairs: np.ndarray, in_set: np.ndarray):
@@ -368,12 +379,8 @@ def longest_run(ssp: SSP, pairs: np.ndarray) -> np.ndarray:
     ssp : SSP
     pairs : ndarray of bool, shape (S, A)
     """
-    S, K = ssp.n_states, ssp.n_successors
-    s_idx, a_idx = np.nonzero(pairs)
-    pos = (ssp.prob[s_idx, a_idx] > 0).ravel()
-    src, dst = np.repeat(s_idx, K)[pos], ssp.succ[s_idx, a_idx].ravel()[pos]
-    edges = sp.csr_array((np.ones(src.size, dtype=np.float32), (src, dst)), shape=(S, S))
-    edges.sum_duplicates()
+    S = ssp.n_states
+    edges = _pair_graph(ssp, pairs)
     remaining = np.diff(edges.indptr).astype(np.int64)  # distinct successors not yet placed
     back = edges.T.tocsr()
     h = np.full(S, np.inf)

@@ -399,9 +399,7 @@ class SSP:
         K = self.n_successors
         if not worth_bucketing(widths, K):
             return None
-        succT, probT = self.atoms_first
-        succT, probT = succT.reshape(K, -1), probT.reshape(K, -1)
-        tcT = None if self.outcome_cost_first is None else self.outcome_cost_first.reshape(K, -1)
+        succT, probT, tcT = self._flat_atoms()
         buckets = []
         for w, idx in width_buckets(widths, K):
             tc = None if tcT is None else np.ascontiguousarray(tcT[:w, idx])
@@ -419,10 +417,14 @@ class SSP:
         if self.atom_buckets is not None:
             yield from self.atom_buckets
             return
+        yield AtomBucket(np.arange(self.n_states * self.n_actions), *self._flat_atoms())
+
+    def _flat_atoms(self) -> list:
+        """``[succT, probT, tcT]``: :attr:`atoms_first` (and the outcome costs, or None) as views
+        of shape (K, S * A), flat pair index ``s * A + a``."""
         K = self.n_successors
-        succT, probT = (a.reshape(K, -1) for a in self.atoms_first)
-        tcT = None if self.outcome_cost_first is None else self.outcome_cost_first.reshape(K, -1)
-        yield AtomBucket(np.arange(self.n_states * self.n_actions), succT, probT, tcT)
+        tc = self.outcome_cost_first
+        return [*(a.reshape(K, -1) for a in self.atoms_first), None if tc is None else tc.reshape(K, -1)]
 
     def pair_atoms(self, pairs: np.ndarray, *, outcome_costs: bool = False) -> list:
         """The atoms of some pairs, trimmed and grouped by width as :attr:`atom_buckets` groups them.
@@ -438,17 +440,21 @@ class SSP:
         -------
         list of ``(slots, succT, probT, tcT)``
             ``slots`` (an index array or a slice) selects entries of ``pairs``; ``succT``,
-            ``probT`` (and ``tcT``) have shape (w, len(slots)), atoms first. One block (views
-            when ``pairs`` is every pair) when padding is rare. Trailing atoms of probability
-            0 add exactly 0 to every risk value, so the blocks give the padded layout's values.
+            ``probT`` (and ``tcT``) have shape (w, len(slots)), atoms first. For every pair in
+            order these are the cached :attr:`atom_buckets`, or views of the padded layout (no
+            copy: 10^6-cell grids). Trailing atoms of probability 0 add exactly 0 to every risk
+            value, so the blocks give the padded layout's values.
         """
         K = self.n_successors
-        widths = self.atom_widths.ravel()[pairs]
-        flat = [a.reshape(K, -1) for a in self.atoms_first]
-        flat.append(self.outcome_cost_first.reshape(K, -1) if outcome_costs and self._tcost is not None else None)
-        if not worth_bucketing(widths, K):
-            if np.array_equal(pairs, np.arange(flat[0].shape[1])):  # every pair, in order: views (10^6-cell grids)
+        flat = self._flat_atoms()
+        if not outcome_costs:
+            flat[2] = None
+        if np.array_equal(pairs, np.arange(flat[0].shape[1])):  # every pair, in order
+            if self.atom_buckets is None:
                 return [(slice(None), *flat)]
+            return [(b.pairs, b.succT, b.probT, b.tcostT if outcome_costs else None) for b in self.atom_buckets]
+        widths = self.atom_widths.ravel()[pairs]
+        if not worth_bucketing(widths, K):
             return [(slice(None), *(None if a is None else a[:, pairs] for a in flat))]
         return [(idx, *(None if a is None else a[:w, pairs[idx]] for a in flat)) for w, idx in width_buckets(widths, K)]
 

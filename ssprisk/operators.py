@@ -26,6 +26,7 @@ __all__ = [
     "TIE_RTOL",
     "check_values",
     "kernel_values",
+    "block_values",
     "bucket_values",
     "risk_values",
     "q_values",
@@ -102,21 +103,31 @@ def kernel_values(risk: RiskMeasure, vT: np.ndarray, probT: np.ndarray, widths: 
     return val.reshape(shape), None if out_warm is None else out_warm.reshape(shape)
 
 
+def block_values(risk: RiskMeasure, J: np.ndarray, blocks, n: int, warm=None) -> np.ndarray:
+    r""":math:`\sigma(c + J)` over the blocks of :meth:`ssprisk.SSP.pair_atoms`, shape (n,).
+
+    ``blocks`` hold ``n`` pairs; each block's outcome costs (if any) are added to the
+    successors' values. ``warm`` (shape (n,)) is read and updated in place.
+    """
+    val = np.empty(n)
+    for slots, succT, probT, tcT in blocks:
+        vT = J[succT] if tcT is None else J[succT] + tcT
+        v, w = risk.value_kernel(vT, probT, None if warm is None else warm[slots])
+        val[slots] = v
+        if w is not None and warm is not None:
+            warm[slots] = w
+    return val
+
+
 def bucket_values(ssp: SSP, risk: RiskMeasure, J: np.ndarray, warm=None, outcome_costs: bool = True) -> np.ndarray:
     r""":math:`\sigma(J, s, T(\cdot\mid s, a))` for all pairs, bucket by bucket (:attr:`ssprisk.SSP.atom_buckets`).
 
     Gathers only the trimmed atoms: the work is proportional to the transitions, not to
     ``K * S * A``. Shape (n_states, n_actions); ``warm`` (same shape) is updated in place.
     """
-    val = np.empty(ssp.n_states * ssp.n_actions)
-    warm_f = None if warm is None else warm.reshape(-1)
-    for b in ssp.atom_buckets:
-        vT = J[b.succT] if b.tcostT is None or not outcome_costs else J[b.succT] + b.tcostT
-        v, w = risk.value_kernel(vT, b.probT, None if warm_f is None else warm_f[b.pairs])
-        val[b.pairs] = v
-        if w is not None and warm_f is not None:
-            warm_f[b.pairs] = w
-    return val.reshape(ssp.n_states, ssp.n_actions)
+    n = ssp.n_states * ssp.n_actions
+    blocks = ssp.pair_atoms(np.arange(n), outcome_costs=outcome_costs)
+    return block_values(risk, J, blocks, n, None if warm is None else warm.reshape(-1)).reshape(ssp.n_states, -1)
 
 
 def risk_values(
@@ -148,18 +159,12 @@ def risk_values(
     tcT = ssp.outcome_cost_first if outcome_costs else None
     widths = ssp.atom_widths
     if policy is not None:  # the policy's atoms only, trimmed by width
-        val = np.empty(ssp.n_states)
         pairs = np.arange(ssp.n_states) * ssp.n_actions + policy
-        for slots, sT, pT, tT in ssp.pair_atoms(pairs, outcome_costs=outcome_costs):
-            v, w = risk.value_kernel(J[sT] if tT is None else J[sT] + tT, pT, None if warm is None else warm[slots])
-            val[slots] = v
-            if w is not None and warm is not None:
-                warm[slots] = w
-        return val
+        return block_values(risk, J, ssp.pair_atoms(pairs, outcome_costs=outcome_costs), ssp.n_states, warm)
     if states is not None:
         succT, probT, widths = succT[:, states], probT[:, states], widths[states]
         tcT = None if tcT is None else tcT[:, states]
-    if policy is None and states is None and ssp.atom_buckets is not None:
+    elif ssp.atom_buckets is not None:
         return bucket_values(ssp, risk, J, warm, outcome_costs)
     vT = J[succT] if tcT is None else J[succT] + tcT  # the outcome's cost, then the value
     val, w = kernel_values(risk, vT, probT, widths, warm)

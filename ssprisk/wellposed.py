@@ -82,6 +82,7 @@ import numpy as np
 
 from .graph import Attractor, attractor, graph_escape, reachers, risk_escape, robust_attractor
 from .mdp import SSP, check_ssp
+from .operators import block_values
 from .risk import Expectation, RiskMeasure, check_risk
 
 __all__ = [
@@ -161,11 +162,9 @@ def _indicator_risk(ssp: SSP, risk: RiskMeasure, k_max: int, *, policy=None, sta
     pairs = np.arange(S) * A + ssp.check_policy(policy) if policy is not None else np.flatnonzero(ssp.available)
     blocks = ssp.pair_atoms(pairs)
     first = np.flatnonzero(np.r_[True, np.diff(pairs // A) != 0])  # each state's first pair
-    values = np.empty(pairs.size)
     best = np.inf
     for k in range(1, k_max + 1):
-        for slots, succT, probT, _ in blocks:
-            values[slots] = risk.value_kernel(u[succT], probT)[0]
+        values = block_values(risk, u, blocks, pairs.size)
         u = np.where(ssp.is_goal, 0.0, values if policy is not None else np.maximum.reduceat(values, first))
         out.append(float(u[mask].max()) if mask.any() else 0.0)
         if stop is not None and k >= stop[1]:
