@@ -13,7 +13,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["AtomBucket", "BUCKET_MIN_PADDING", "width_buckets", "worth_bucketing"]
+__all__ = [
+    "AtomBucket",
+    "BUCKET_MIN_PADDING",
+    "PaddedAtoms",
+    "RaggedAtoms",
+    "atom_widths_of",
+    "padded_from_dense",
+    "padded_from_sparse",
+    "width_buckets",
+    "worth_bucketing",
+]
 
 
 #: :attr:`SSP.atom_buckets` are used when the padded (K, S, A) layout holds at least this many
@@ -57,3 +67,174 @@ class AtomBucket:
     succT: np.ndarray
     probT: np.ndarray
     tcostT: np.ndarray | None = None
+
+
+def padded_from_dense(Pt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Padded ``(succ, prob)`` of a dense kernel ``Pt[s, a, s']`` of shape (S, A, S)."""
+    nz = Pt != 0
+    K = max(1, int(nz.sum(axis=-1).max()))
+    # Stable argsort of "is zero" puts the non-zeros first, in successor order.
+    order = np.argsort(~nz, axis=-1, kind="stable")[..., :K]
+    prob = np.take_along_axis(Pt, order, axis=-1)
+    return np.where(prob != 0, order, np.arange(Pt.shape[0])[:, None, None]), prob
+
+
+def padded_from_sparse(mats: list) -> tuple[np.ndarray, np.ndarray]:
+    """Padded ``(succ, prob)`` of one canonical CSR matrix (S, S) per action."""
+    S, A = mats[0].shape[0], len(mats)
+    K = max(1, max(int(np.diff(M.indptr).max()) if M.nnz else 1 for M in mats))
+    succ = np.broadcast_to(np.arange(S)[:, None, None], (S, A, K)).copy()
+    prob = np.zeros((S, A, K))
+    for a, M in enumerate(mats):
+        counts = np.diff(M.indptr)
+        rows = np.repeat(np.arange(S), counts)
+        slot = np.arange(M.nnz) - np.repeat(M.indptr[:-1], counts)
+        succ[rows, a, slot] = M.indices
+        prob[rows, a, slot] = M.data
+    return succ, prob
+
+
+def atom_widths_of(prob: np.ndarray) -> np.ndarray:
+    """One past each row's last positive atom, int32 of the shape of ``prob`` without its last axis
+    (1 for a row without one); computed in place, 16 MB on a 10^6-cell grid."""
+    K = prob.shape[-1]
+    pos = prob > 0
+    widths = np.argmax(pos[..., ::-1], axis=-1).astype(np.int32)
+    np.subtract(K, widths, out=widths)
+    widths[~pos.any(axis=-1)] = 1
+    return widths
+
+
+class PaddedAtoms:
+    """The kernel stored padded: arrays ``succ``, ``prob`` (and ``tcost``) of shape (S, A, K).
+
+    The fast path for models whose pairs all have about ``K`` successors (rover grids): the
+    Bellman operator gathers ``J[succ]`` over the whole (K, S, A) layout (:meth:`first`).
+    :class:`RaggedAtoms` has the same methods.
+    """
+
+    def __init__(self, succ: np.ndarray, prob: np.ndarray, tcost: np.ndarray | None):
+        self.succ, self.prob, self.tcost = succ, prob, tcost
+        self._first = None
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes held by the arrays (and the atoms-first copy, once built)."""
+        held = [self.succ, self.prob, self.tcost, *(self._first or ())]
+        return sum(a.nbytes for a in held if a is not None)
+
+    def padded(self) -> list:
+        """``[succ, prob, tcost]`` of shape (S, A, K) (``tcost`` None without outcome costs)."""
+        return [self.succ, self.prob, self.tcost]
+
+    def first(self) -> list:
+        """:meth:`padded` atoms first, contiguous (K, S, A); computed once."""
+        if self._first is None:
+            first = [None if a is None else np.ascontiguousarray(np.moveaxis(a, -1, 0)) for a in self.padded()]
+            for a in first:
+                if a is not None:
+                    a.flags.writeable = False
+            self._first = first
+        return self._first
+
+    def gather(self, pairs: np.ndarray, w: int) -> list:
+        """``[succT, probT, tcT]`` of shape (w, len(pairs)): the first ``w`` slots of some pairs."""
+        K = self.succ.shape[-1]
+        return [None if a is None else np.ascontiguousarray(a.reshape(K, -1)[:w, pairs]) for a in self.first()]
+
+    def rows(self, pairs: np.ndarray, w: int) -> list:
+        """``[succ, prob, tcost]`` of shape (len(pairs), w): some pairs' rows, first ``w`` slots."""
+        K = self.succ.shape[-1]
+        return [None if a is None else a.reshape(-1, K)[pairs, :w] for a in self.padded()]
+
+    def positive(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(pairs, succ, prob)`` of every slot of positive probability, in pair order."""
+        pos = self.prob > 0
+        return np.nonzero(pos.reshape(-1, pos.shape[-1]))[0], self.succ[pos], self.prob[pos]
+
+
+@dataclass(frozen=True)
+class RaggedAtoms:
+    r"""The kernel stored ragged (CSR-style): memory proportional to the transitions.
+
+    Pair ``p = s * A + a`` owns the slots ``indptr[p]:indptr[p + 1]`` of the flat arrays: its
+    atoms, in the canonical order of the padded layout (successors increasing, every slot of
+    positive probability). Gathering ``w`` slots of some pairs gives exactly the padded
+    layout's first ``w`` slots (:meth:`gather`): slots past a pair's width are padding that
+    points at the pair's own state with probability and outcome cost 0.
+
+    Attributes
+    ----------
+    indptr : ndarray of int64, shape (S * A + 1,)
+    succ, prob : ndarray of shape (n_atoms,)
+    tcost : ndarray of shape (n_atoms,) or None
+        Outcome costs.
+    n_actions, K : int
+        The number of actions, and the width of the padded layout (:meth:`padded`).
+    """
+
+    indptr: np.ndarray
+    succ: np.ndarray
+    prob: np.ndarray
+    tcost: np.ndarray | None
+    n_actions: int
+    K: int
+
+    @classmethod
+    def from_padded(cls, succ: np.ndarray, prob: np.ndarray, tcost: np.ndarray | None, widths: np.ndarray):
+        """The ragged copy of a canonical padded kernel ``(S, A, K)`` with its atom widths ``(S, A)``."""
+        keep = np.arange(succ.shape[-1]) < widths[..., None]
+        indptr = np.zeros(widths.size + 1, dtype=np.int64)
+        np.cumsum(widths.ravel(), out=indptr[1:])
+        arrays = [a[keep] for a in (succ, prob, *(() if tcost is None else (tcost,)))]
+        for a in (indptr, *arrays):
+            a.flags.writeable = False
+        return cls(indptr, arrays[0], arrays[1], arrays[2] if tcost is not None else None, *succ.shape[1:])
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes held by the arrays."""
+        return sum(a.nbytes for a in (self.indptr, self.succ, self.prob, self.tcost) if a is not None)
+
+    def gather(self, pairs: np.ndarray, w: int) -> list:
+        """``[succT, probT, tcT]`` of shape (w, len(pairs)), atoms first (``tcT`` None without
+        outcome costs): the first ``w`` slots of each pair as the padded layout holds them."""
+        pairs = np.asarray(pairs, dtype=np.int64)
+        start = self.indptr[pairs]
+        k = np.arange(w)[:, None]
+        inside = k < (self.indptr[pairs + 1] - start)
+        idx = np.where(inside, start + k, 0)
+        own = (pairs // self.n_actions).astype(self.succ.dtype)
+        out = [np.where(inside, self.succ[idx], own), np.where(inside, self.prob[idx], 0.0)]
+        out.append(None if self.tcost is None else np.where(inside, self.tcost[idx], 0.0))
+        return out
+
+    def padded(self) -> list:
+        """``[succ, prob, tcost]`` as the padded layout of width ``K``, (S, A, K), built anew."""
+        S = (self.indptr.size - 1) // self.n_actions
+        out = [
+            None if a is None else np.ascontiguousarray(a.T).reshape(S, self.n_actions, self.K)
+            for a in self.gather(np.arange(S * self.n_actions), self.K)
+        ]
+        for a in out:
+            if a is not None:
+                a.flags.writeable = False
+        return out
+
+    def first(self) -> list:
+        """``[succT, probT, tcT]`` atoms first, (K, S, A), built anew."""
+        S = (self.indptr.size - 1) // self.n_actions
+        return [
+            None if a is None else a.reshape(self.K, S, self.n_actions)
+            for a in self.gather(np.arange(S * self.n_actions), self.K)
+        ]
+
+    def rows(self, pairs: np.ndarray, w: int) -> list:
+        """``[succ, prob, tcost]`` of shape (len(pairs), w): some pairs' rows, first ``w`` slots."""
+        return [None if a is None else np.ascontiguousarray(a.T) for a in self.gather(pairs, w)]
+
+    def positive(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(pairs, succ, prob)`` of every slot of positive probability, in pair order."""
+        pairs = np.repeat(np.arange(self.indptr.size - 1), np.diff(self.indptr))
+        live = self.prob > 0
+        return pairs[live], self.succ[live], self.prob[live]

@@ -301,8 +301,9 @@ def _exact_sigma(ssp: SSP, risk: RiskMeasure, J, s_idx, a_idx, solver, evar_back
         offset = None if tc is None else tc[s_idx, a_idx]
         return RiskTransition(J, ssp.succ[s_idx, a_idx], ssp.prob[s_idx, a_idx], risk, offset)
     if evar_backend == "partial_optimize":
+        succ, prob = ssp.succ, ssp.prob  # once: a ragged SSP builds them on each access
         pairs = zip(s_idx, a_idx, strict=True)
-        return cp.hstack([_evar_sigma(J, ssp.succ[s, a], ssp.prob[s, a], risk.eps, solver,
+        return cp.hstack([_evar_sigma(J, succ[s, a], prob[s, a], risk.eps, solver,
                                       None if tc is None else tc[s, a]) for s, a in pairs])  # fmt: skip
     raise ValueError(f"evar_backend must be 'atom' or 'partial_optimize', got {evar_backend!r}")
 
@@ -383,11 +384,11 @@ def build_dcp(
     c = ssp.cost[s_idx, a_idx]
     J = cp.Variable(ssp.n_states, name="J")
     pinned = [J[ssp.goals] == 0, J >= 0]
-    if formulation == "paper" and ssp.outcome_cost is not None:
+    if formulation == "paper" and ssp.has_outcome_costs:
         raise ValueError("the Appendix's formulation has costs per (s, a) only; use formulation='exact'")
     if isinstance(risk, Expectation) or risk.eps == 1.0:
         K = ssp.n_successors
-        if ssp.outcome_cost is not None:  # the expected outcome cost, by linearity
+        if ssp.has_outcome_costs:  # the expected outcome cost, by linearity
             c = c + (ssp.prob * ssp.outcome_cost).sum(axis=-1)[s_idx, a_idx]
         rows = (np.repeat(np.arange(s_idx.size), K), ssp.succ[s_idx, a_idx].ravel())
         P = sp.csr_array((ssp.prob[s_idx, a_idx].ravel(), rows), shape=(s_idx.size, ssp.n_states))

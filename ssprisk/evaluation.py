@@ -33,9 +33,9 @@ from .linalg import (
     AMG_MIN_UNKNOWNS,
     AbsorbingSolver,
     SingularSystemError,
+    edge_symmetry,
     resolve_linear_solver,
     restricted_system,
-    structural_symmetry,
 )
 from .mdp import SSP, check_ssp
 from .operators import policy_values, relative_residual
@@ -191,9 +191,10 @@ def make_context(
     S = ssp.n_states
     n_unknowns = int((~ssp.is_goal).sum())
     # the graph's symmetry decides AMG against LU, so only look at it when the size allows AMG
-    symmetry = (
-        structural_symmetry(ssp.succ, ssp.prob) if linear_solver == "auto" and n_unknowns >= AMG_MIN_UNKNOWNS else None
-    )
+    symmetry = None
+    if linear_solver == "auto" and n_unknowns >= AMG_MIN_UNKNOWNS:
+        pairs, succ, _ = ssp.positive_atoms()
+        symmetry = edge_symmetry(pairs // ssp.n_actions, succ, S)
     lin = AbsorbingSolver(backend=resolve_linear_solver(linear_solver, n_unknowns, symmetry))
     if not check_wellposed:
         finite, allowed, cert = np.ones(S, bool), None, None

@@ -27,6 +27,7 @@ from .mdp import SSP, check_ssp
 from .risk import Expectation, RiskMeasure, check_risk
 
 __all__ = [
+    "edge_reachers",
     "Attractor",
     "attractor",
     "graph_escape",
@@ -61,11 +62,18 @@ def reachers(succ: np.ndarray, weight: np.ndarray, src: np.ndarray, targets: np.
         True at the targets and at every state with a path to them.
     """
     S, K = succ.shape
-    rows = np.repeat(np.arange(S), K)
-    keep = (weight.ravel() > 0) & np.repeat(src, K)
-    # reverse edges succ -> s, plus a super node S -> every goal
-    r = np.concatenate([succ.ravel()[keep], np.full(int(targets.sum()), S)])
-    c = np.concatenate([rows[keep], np.flatnonzero(targets)])
+    keep = weight.ravel() > 0
+    return edge_reachers(np.repeat(np.arange(S), K)[keep], succ.ravel()[keep], src, targets)
+
+
+def edge_reachers(tail: np.ndarray, head: np.ndarray, src: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """:func:`reachers` on a graph given by its edges ``tail[i] -> head[i]`` (flat int arrays),
+    e.g. :meth:`ssprisk.SSP.positive_atoms`."""
+    S = src.size
+    keep = src[tail]
+    # reverse edges head -> tail, plus a super node S -> every goal
+    r = np.concatenate([head[keep], np.full(int(targets.sum()), S)])
+    c = np.concatenate([tail[keep], np.flatnonzero(targets)])
     G = sp.csr_array((np.ones(r.size, dtype=np.int8), (r, c)), shape=(S + 1, S + 1))
     order = csgraph.breadth_first_order(G, S, directed=True, return_predecessors=False)
     out = np.zeros(S + 1, dtype=bool)
@@ -224,11 +232,8 @@ def _pair_graph(ssp: SSP, pairs: np.ndarray) -> sp.csr_array:
 
 def _outside(ssp: SSP, pairs: np.ndarray, in_set: np.ndarray):
     """For flat pairs: P(outside), all positive atoms outside, some positive atom outside."""
-    A = ssp.n_actions
-    s, a = pairs // A, pairs % A
-    w = int(ssp.atom_widths[s, a].max())  # the slots beyond hold no probability
-    prob = ssp.prob[s, a, :w]
-    out = ~in_set[ssp.succ[s, a, :w]]
+    succ, prob = ssp.pair_rows(pairs)  # trimmed to their widths: the slots beyond hold no probability
+    out = ~in_set[succ]
     pos = prob > 0
     return (prob * out).sum(axis=-1), np.all(out | ~pos, axis=-1), np.any(out & pos, axis=-1)
 
@@ -322,7 +327,7 @@ def shortest_path_policy(ssp: SSP, allowed: np.ndarray | None = None) -> np.ndar
     d = csgraph.dijkstra(G, directed=True, indices=np.flatnonzero(ssp.is_goal), min_only=True)
     dw, reached = np.where(np.isfinite(d), d, 0.0), np.isfinite(d)
     if ssp.atom_buckets is None:  # uniform widths: the padded layout, summed along its contiguous last axis
-        tc = 0.0 if ssp.outcome_cost is None else ssp.outcome_cost
+        tc = ssp.outcome_cost if ssp.has_outcome_costs else 0.0
         look = ssp.cost + np.einsum("sak,sak->sa", ssp.prob, dw[ssp.succ] + tc)
         look = np.where(np.all(reached[ssp.succ] | (ssp.prob <= 0), axis=-1), look, np.inf)
     else:
@@ -345,16 +350,22 @@ def zero_cost_trap(ssp: SSP, allowed: np.ndarray | None = None) -> np.ndarray:
     transitions; T lies within the states where it is infinite).
     """
     zero = (ssp.cost == 0) & ~ssp.is_goal[:, None]
-    if ssp.outcome_cost is not None:
-        zero &= np.all((ssp.outcome_cost == 0) | (ssp.prob <= 0), axis=-1)
     if allowed is not None:
         zero &= allowed
+    if ssp.has_outcome_costs:  # free only if every possible outcome is free
+        pairs = np.flatnonzero(zero)
+        for slots, _, probT, tcT in ssp.pair_atoms(pairs, outcome_costs=True):
+            zero.ravel()[pairs[slots]] = np.all((tcT == 0) | (probT <= 0), axis=0)
     if not zero.any():
         return np.empty(0, dtype=np.int64)
     T = zero.any(axis=1) & np.isinf(longest_run(ssp, zero))
+    pairs = np.flatnonzero(zero)
+    blocks = ssp.pair_atoms(pairs)
     while T.any():
-        inside = np.all(T[ssp.succ] | (ssp.prob <= 0), axis=-1)  # (S, A): support within T
-        new = T & np.any(zero & inside, axis=1)
+        inside = np.zeros(zero.size, dtype=bool)  # the free pairs whose support lies within T
+        for slots, succT, probT, _ in blocks:
+            inside[pairs[slots]] = np.all(T[succT] | (probT <= 0), axis=0)
+        new = T & inside.reshape(zero.shape).any(axis=1)
         if np.array_equal(new, T):
             break
         T = new

@@ -224,9 +224,10 @@ def to_drn(ssp: SSP, path) -> Path:
     """
     S = ssp.n_states
     s_idx, a_idx = np.nonzero(ssp.available)
-    live = ssp.prob[s_idx, a_idx] > 0  # (n_choices, K)
+    succ, prob = ssp.pair_rows(s_idx * ssp.n_actions + a_idx)  # (n_choices, w)
+    live = prob > 0
     per_choice = live.sum(axis=1)
-    succ, prob = ssp.succ[s_idx, a_idx][live], ssp.prob[s_idx, a_idx][live]
+    succ, prob = succ[live], prob[live]
     trans = [f"\t\t{t} : {p!r}" for t, p in zip(succ.tolist(), prob.tolist(), strict=True)]
     choice = [f"\taction {a} [{c!r}]" for a, c in zip(a_idx.tolist(), ssp.cost[s_idx, a_idx].tolist(), strict=True)]
     labels = np.where(ssp.is_goal, " goal", "").astype(object)

@@ -61,6 +61,7 @@ __all__ = [
     "SingularSystemError",
     "resolve_linear_solver",
     "restricted_system",
+    "edge_symmetry",
     "structural_symmetry",
     "AMG_MIN_SYMMETRY",
 ]
@@ -205,11 +206,17 @@ def structural_symmetry(succ: np.ndarray, weight: np.ndarray) -> float:
     """
     S = succ.shape[0]
     rows = np.broadcast_to(np.arange(S).reshape((S,) + (1,) * (succ.ndim - 1)), succ.shape).ravel()
-    cols = np.asarray(succ).ravel()
-    keep = (np.asarray(weight).ravel() > 0) & (rows != cols)
+    keep = np.asarray(weight).ravel() > 0
+    return edge_symmetry(rows[keep], np.asarray(succ).ravel()[keep], S)
+
+
+def edge_symmetry(tail: np.ndarray, head: np.ndarray, n: int) -> float:
+    """:func:`structural_symmetry` of the graph on ``n`` nodes with edges ``tail[i] -> head[i]``
+    (e.g. :meth:`ssprisk.SSP.positive_atoms`)."""
+    keep = tail != head
     if not keep.any():
         return 1.0
-    adj = sp.csr_array((np.ones(int(keep.sum())), (rows[keep], cols[keep])), shape=(S, S))
+    adj = sp.csr_array((np.ones(int(keep.sum())), (tail[keep], head[keep])), shape=(n, n))
     adj.sum_duplicates()
     adj.data[:] = 1.0
     return float(adj.multiply(adj.T).nnz / adj.nnz)

@@ -11,14 +11,13 @@ An SSP is a tuple :math:`\mathcal M = (\mathcal S, Act, T, s_0, c, s^g)`:
 
 Storage
 -------
-The kernel is kept as *padded successor lists*: two arrays ``succ`` (int) and ``prob``
-(float) of shape ``(S, A, K)``, where ``K`` is the largest number of successors of any
-state-action pair. Row ``(s, a)`` lists the successors of ``s`` under ``a`` with their
-probabilities; unused slots have probability 0 and point at ``s`` itself. A
-:math:`10^6`-state grid with four actions and five successors takes about 240 MB. All
-Bellman operators then work on ``J[succ]``, an array of shape ``(S, A, K)``, with no Python
-loop over states.
-
+The kernel's canonical form is *padded successor lists*, ``succ`` (int) and ``prob``
+(float) of shape ``(S, A, K)`` with ``K`` the largest number of successors of a pair; unused
+slots have probability 0 and point at ``s`` itself. Grid worlds keep it so (a 10^6-state
+grid with four actions and five successors takes 240 MB; the operators gather ``J[succ]``
+with no loop over states). Where it would waste half its slots (PRISM models: one csma
+choice has 64 successors, most have one or two) the SSP stores the transitions ragged
+instead (:class:`RaggedAtoms`) and works on width buckets (:attr:`SSP.atom_buckets`).
 Duplicate successors in a row are merged, and the rows are sorted by successor index, so
 two SSPs built from the same kernel through different constructors are identical.
 """
@@ -31,7 +30,17 @@ from functools import cached_property
 import numpy as np
 import scipy.sparse as sp
 
-from .atoms import BUCKET_MIN_PADDING, AtomBucket, width_buckets, worth_bucketing
+from .atoms import (
+    BUCKET_MIN_PADDING,
+    AtomBucket,
+    PaddedAtoms,
+    RaggedAtoms,
+    atom_widths_of,
+    padded_from_dense,
+    padded_from_sparse,
+    width_buckets,
+    worth_bucketing,
+)
 from .errors import InvalidSSPError
 from .records import transition_arrays
 from .validation import (
@@ -46,9 +55,13 @@ from .validation import (
     first_bad,
     mask_unavailable,
     renormalized,
+    valid_policy,
 )
 
-__all__ = ["SSP", "AtomBucket", "BUCKET_MIN_PADDING", "check_ssp", "width_buckets", "worth_bucketing"]
+__all__ = ["SSP", "AtomBucket", "BUCKET_MIN_PADDING", "RaggedAtoms", "check_ssp", "width_buckets", "worth_bucketing"]
+
+#: The storage layouts of :class:`SSP` (its ``storage`` argument).
+STORAGES = ("auto", "padded", "ragged")
 
 
 class SSP:
@@ -65,6 +78,10 @@ class SSP:
         Successor states of each state-action pair (padded).
     prob : array_like of float, shape (n_states, n_actions, K)
         Their probabilities :math:`T(s' \mid s, a)`; padding slots have probability 0.
+    storage : {"auto", "padded", "ragged"}, optional
+        How the canonical kernel is kept (:attr:`storage`). ``"auto"`` (default) stores it
+        ragged, in memory proportional to the transitions, when the padded layout would hold
+        at least :data:`BUCKET_MIN_PADDING` times as many slots (PRISM models), else padded.
     cost : array_like of float, shape (n_states, n_actions) or (n_states,)
         Immediate costs :math:`c(s, a) \ge 0`; a 1-D array gives state costs, the same for
         every action.
@@ -100,8 +117,11 @@ class SSP:
     """
 
     def __init__(
-        self, succ, prob, cost, goal, start, *, available=None, outcome_cost=None, state_labels=None, action_labels=None
-    ):
+        self, succ, prob, cost, goal, start, *, available=None, outcome_cost=None, state_labels=None,
+        action_labels=None, storage="auto",
+    ):  # fmt: skip
+        if storage not in STORAGES:
+            raise ValueError(f"storage must be one of {STORAGES}, got {storage!r}")
         succ, prob, cost, available = mask_unavailable(succ, prob, cost, available)
         succ, prob = check_kernel(succ, prob)
         S, A, _ = succ.shape
@@ -117,9 +137,14 @@ class SSP:
         check_goals(succ, prob, cost if tcost is None else cost + tcost.max(axis=-1), goals, is_goal)
         cost = np.ascontiguousarray(cost)
         avail = np.ones((S, A), dtype=bool) if available is None else np.ascontiguousarray(available)
-        for arr in (succ, prob, cost, goals, is_goal, avail, *(() if tcost is None else (tcost,))):
+        widths = atom_widths_of(prob)
+        for arr in (succ, prob, cost, goals, is_goal, avail, widths, *(() if tcost is None else (tcost,))):
             arr.flags.writeable = False
-        self._succ, self._prob, self._cost, self._tcost = succ, prob, cost, tcost
+        self._shape, self._widths, self._cost, self._has_tcost = succ.shape, widths, cost, tcost is not None
+        if storage == "ragged" or (storage == "auto" and worth_bucketing(widths.ravel(), succ.shape[-1])):
+            self._atoms = RaggedAtoms.from_padded(succ, prob, tcost, widths)  # memory ∝ the transitions
+        else:
+            self._atoms = PaddedAtoms(succ, prob, tcost)
         self._goals, self._is_goal, self._start = goals, is_goal, start
         self._available = avail
         self.state_labels = _labels(state_labels, S, "state_labels")
@@ -128,10 +153,7 @@ class SSP:
     # ------------------------------------------------------------------ constructors
     @classmethod
     def from_successors(cls, succ, prob, cost, goal, start, *, available=None, outcome_cost=None) -> SSP:
-        """Build from padded successor lists ``succ``, ``prob`` of shape (S, A, K).
-
-        The same as the plain constructor; duplicate outcomes in a row are merged.
-        """
+        """Build from padded successor lists of shape (S, A, K): the plain constructor."""
         return cls(succ, prob, cost, goal, start, available=available, outcome_cost=outcome_cost)
 
     @classmethod
@@ -189,19 +211,12 @@ class SSP:
         if 0 in P.shape:
             raise InvalidSSPError(f"an SSP needs at least one state and one action, got P of shape {P.shape}")
         P = renormalized(P.astype(np.float64), P.dtype)
-        _A, S, _ = P.shape
         Pt = np.transpose(P, (1, 0, 2))  # (S, A, S)
         bad = ~np.isfinite(Pt)
         if bad.any():
             s, a, _ = first_bad(bad)
             raise InvalidSSPError(f"transition probabilities of state {s}, action {a} contain NaN or inf")
-        nz = Pt != 0
-        K = max(1, int(nz.sum(axis=-1).max()))
-        # Stable argsort of "is zero" puts the non-zeros first, in successor order.
-        order = np.argsort(~nz, axis=-1, kind="stable")[..., :K]
-        prob = np.take_along_axis(Pt, order, axis=-1)
-        succ = np.where(prob != 0, order, np.arange(S)[:, None, None])
-        return cls(succ, prob, cost, goal, start)
+        return cls(*padded_from_dense(Pt), cost, goal, start)
 
     @classmethod
     def from_sparse(cls, P: Sequence, cost, goal, start, *, available=None) -> SSP:
@@ -236,16 +251,7 @@ class SSP:
                 raise InvalidSSPError(f"P[{a}] has shape {M.shape}, expected ({S}, {S})")
             M.sum_duplicates()
             M.sort_indices()
-        K = max(1, max(int(np.diff(M.indptr).max()) if M.nnz else 1 for M in mats))
-        A = len(mats)
-        succ = np.broadcast_to(np.arange(S)[:, None, None], (S, A, K)).copy()
-        prob = np.zeros((S, A, K))
-        for a, M in enumerate(mats):
-            counts = np.diff(M.indptr)
-            rows = np.repeat(np.arange(S), counts)
-            slot = np.arange(M.nnz) - np.repeat(M.indptr[:-1], counts)
-            succ[rows, a, slot] = M.indices
-            prob[rows, a, slot] = M.data
+        succ, prob = padded_from_sparse(mats)
         if available is None:
             has = np.stack([np.diff(M.indptr) > 0 for M in mats], axis=1)
             available = None if has.all() else has
@@ -256,27 +262,37 @@ class SSP:
     @property
     def n_states(self) -> int:
         """Number of states ``S``."""
-        return self._succ.shape[0]
+        return self._shape[0]
 
     @property
     def n_actions(self) -> int:
         """Number of actions ``A``."""
-        return self._succ.shape[1]
+        return self._shape[1]
 
     @property
     def n_successors(self) -> int:
         """Width ``K`` of the padded successor lists."""
-        return self._succ.shape[2]
+        return self._shape[2]
+
+    @property
+    def storage(self) -> str:
+        """``"padded"`` (:class:`PaddedAtoms`) or ``"ragged"`` (:class:`RaggedAtoms`)."""
+        return "ragged" if isinstance(self._atoms, RaggedAtoms) else "padded"
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes held by the stored kernel, its atom widths and the costs."""
+        return self._atoms.nbytes + self._widths.nbytes + self._cost.nbytes
 
     @property
     def succ(self) -> np.ndarray:
-        """Successor indices, ndarray of shape (S, A, K)."""
-        return self._succ
+        """Successor indices, ndarray of shape (S, A, K) (built on each access when ragged)."""
+        return self._atoms.padded()[0]
 
     @property
     def prob(self) -> np.ndarray:
-        """Successor probabilities, ndarray of shape (S, A, K)."""
-        return self._prob
+        """Successor probabilities, ndarray of shape (S, A, K) (built on each access when ragged)."""
+        return self._atoms.padded()[1]
 
     @property
     def cost(self) -> np.ndarray:
@@ -304,6 +320,11 @@ class SSP:
         return self._start
 
     @property
+    def has_outcome_costs(self) -> bool:
+        """Whether some transition has an outcome cost (:attr:`outcome_cost` is not None)."""
+        return self._has_tcost
+
+    @property
     def outcome_cost(self) -> np.ndarray | None:
         r"""Outcome costs, shape (S, A, K), or None: the cost of moving from ``s`` to
         ``succ[s, a, k]`` under ``a`` is ``cost[s, a] + outcome_cost[s, a, k]`` (:math:`c(s, a, s')`).
@@ -312,32 +333,37 @@ class SSP:
         J(\cdot))`; with costs per (s, a) only, translation invariance gives back the paper's
         :math:`c(s, a) + \rho_{s,a}(J)`.
         """
-        return self._tcost
+        return self._atoms.padded()[2] if self._has_tcost else None
 
-    @cached_property
+    @property
     def outcome_cost_first(self) -> np.ndarray | None:
         """:attr:`outcome_cost` atoms first, shape (K, S, A) (None without outcome costs)."""
-        if self._tcost is None:
-            return None
-        tc = np.ascontiguousarray(np.moveaxis(self._tcost, -1, 0))
-        tc.flags.writeable = False
-        return tc
+        return self._atoms.first()[2]
+
+    def _step_cost(self, reduce, nongoal: bool = False) -> np.ndarray:
+        """``reduce`` (``np.min`` or ``np.max``) of the step costs over each pair's possible
+        outcomes (those outside the goal with ``nongoal``; ``inf`` where there is none), (S, A)."""
+        out = np.empty(self.n_states * self.n_actions)
+        cost = self._cost.ravel()
+        for slots, succT, probT, tcT in self.pair_atoms(np.arange(out.size), outcome_costs=True):
+            live = probT > 0
+            if nongoal:
+                live &= ~self._is_goal[succT]
+            step = cost[slots] + (0.0 if tcT is None else tcT)
+            out[slots] = reduce(np.where(live, step, np.inf if reduce is np.min else -np.inf), axis=0)
+        return out.reshape(self._cost.shape)
 
     @cached_property
     def step_cost_min(self) -> np.ndarray:
         """The smallest cost of a step of each pair, shape (S, A): ``cost`` plus the smallest
         outcome cost among the pair's possible successors."""
-        if self._tcost is None:
-            return self._cost
-        return self._cost + np.where(self._prob > 0, self._tcost, np.inf).min(axis=-1)
+        return self._step_cost(np.min) if self._has_tcost else self._cost
 
     @cached_property
     def step_cost_min_nongoal(self) -> np.ndarray:
         """Like :attr:`step_cost_min`, over the outcomes that do not enter the goal, shape (S, A)
         (``inf`` where every outcome enters it): a step that ends the run may be free."""
-        tc = 0.0 if self._tcost is None else self._tcost
-        step = np.where((self._prob > 0) & ~self._is_goal[self._succ], self._cost[..., None] + tc, np.inf)
-        return step.min(axis=-1)
+        return self._step_cost(np.min, nongoal=True)
 
     @property
     def available(self) -> np.ndarray:
@@ -351,38 +377,30 @@ class SSP:
     @property
     def max_cost(self) -> float:
         r"""The cost bound :math:`\bar c = \max_{s,a,s'} c(s, a, s')` over the available actions."""
-        step = self._cost if self._tcost is None else self._cost + np.where(self._prob > 0, self._tcost, 0).max(-1)
+        step = self._step_cost(np.max) if self._has_tcost else self._cost
         return float(step[self._available].max())
 
     # ------------------------------------------------------------------ derived data
-    @cached_property
+    @property
     def atoms_first(self) -> tuple[np.ndarray, np.ndarray]:
         """``(succ, prob)`` as contiguous, read-only arrays of shape (K, S, A).
 
         The layout of the Bellman operator's gather ``J[succ]`` over all pairs: each atom's
-        values are one contiguous row for the batched risk kernels. Computed once per SSP.
+        values are one contiguous row for the batched risk kernels. Computed once per SSP on
+        padded storage; built on each access when ragged (the operators then use
+        :attr:`atom_buckets`).
         """
-        succT = np.ascontiguousarray(np.moveaxis(self._succ, -1, 0))
-        probT = np.ascontiguousarray(np.moveaxis(self._prob, -1, 0))
-        succT.flags.writeable = probT.flags.writeable = False
-        return succT, probT
+        return tuple(self._atoms.first()[:2])
 
-    @cached_property
+    @property
     def atom_widths(self) -> np.ndarray:
         """Read-only int32 array of shape (S, A): one past each pair's last positive-probability atom.
 
         Atoms beyond it have probability 0 and never change a risk value, so the batched
         kernels evaluate pairs of similar width together on trimmed arrays
-        (:func:`ssprisk.operators.kernel_values`). Computed once per SSP.
+        (:func:`ssprisk.operators.kernel_values`).
         """
-        K = self.n_successors
-        pos = self._prob > 0
-        # int32, in place: 16 MB on a 10^6-cell grid, next to its 240 MB of successors and probabilities
-        widths = np.argmax(pos[..., ::-1], axis=-1).astype(np.int32)
-        np.subtract(K, widths, out=widths)
-        widths[~pos.any(axis=-1)] = 1
-        widths.flags.writeable = False
-        return widths
+        return self._widths
 
     @cached_property
     def atom_buckets(self) -> tuple[AtomBucket, ...] | None:
@@ -391,21 +409,15 @@ class SSP:
         Pairs whose :attr:`atom_widths` lie in :math:`(2^{j-1}, 2^j]` form one
         :class:`AtomBucket` with their first :math:`\min(2^j, K)` atoms, so a batched operator
         over all pairs gathers at most twice the real transitions instead of ``K * S * A``
-        slots (92x the transitions on the csma2_6 benchmark). None when the padded layout holds
+        slots (92x the transitions on the csma2_6 benchmark). None on padded storage holding
         less than :data:`BUCKET_MIN_PADDING` times the slots the widths need (rover grids): the
         padded (K, S, A) arrays are then the fast path. Computed once per SSP.
         """
-        widths = self.atom_widths.ravel()
+        widths = self._widths.ravel()
         K = self.n_successors
-        if not worth_bucketing(widths, K):
+        if widths.size == 0 or (self.storage == "padded" and not worth_bucketing(widths, K)):
             return None
-        succT, probT, tcT = self._flat_atoms()
-        buckets = []
-        for w, idx in width_buckets(widths, K):
-            tc = None if tcT is None else np.ascontiguousarray(tcT[:w, idx])
-            trimmed = (np.ascontiguousarray(a[:w, idx]) for a in (succT, probT))
-            buckets.append(AtomBucket(idx, *trimmed, tc))
-        return tuple(buckets)
+        return tuple(AtomBucket(idx, *self._atoms.gather(idx, w)) for w, idx in width_buckets(widths, K))
 
     def pair_blocks(self):
         """Yield :class:`AtomBucket` blocks that cover every pair once, atoms first: the
@@ -420,11 +432,10 @@ class SSP:
         yield AtomBucket(np.arange(self.n_states * self.n_actions), *self._flat_atoms())
 
     def _flat_atoms(self) -> list:
-        """``[succT, probT, tcT]``: :attr:`atoms_first` (and the outcome costs, or None) as views
-        of shape (K, S * A), flat pair index ``s * A + a``."""
+        """``[succT, probT, tcT]`` of the padded storage: :attr:`atoms_first` as views of shape
+        (K, S * A), flat pair index ``s * A + a`` (``tcT`` None without outcome costs)."""
         K = self.n_successors
-        tc = self.outcome_cost_first
-        return [*(a.reshape(K, -1) for a in self.atoms_first), None if tc is None else tc.reshape(K, -1)]
+        return [None if a is None else a.reshape(K, -1) for a in self._atoms.first()]
 
     def pair_atoms(self, pairs: np.ndarray, *, outcome_costs: bool = False) -> list:
         """The atoms of some pairs, trimmed and grouped by width as :attr:`atom_buckets` groups them.
@@ -446,17 +457,22 @@ class SSP:
             value, so the blocks give the padded layout's values.
         """
         K = self.n_successors
-        flat = self._flat_atoms()
-        if not outcome_costs:
-            flat[2] = None
-        if np.array_equal(pairs, np.arange(flat[0].shape[1])):  # every pair, in order
+        if np.array_equal(pairs, np.arange(self.n_states * self.n_actions)):  # every pair, in order
             if self.atom_buckets is None:
-                return [(slice(None), *flat)]
+                flat = self._flat_atoms()
+                return [(slice(None), *flat[:2], flat[2] if outcome_costs else None)]
             return [(b.pairs, b.succT, b.probT, b.tcostT if outcome_costs else None) for b in self.atom_buckets]
-        widths = self.atom_widths.ravel()[pairs]
-        if not worth_bucketing(widths, K):
-            return [(slice(None), *(None if a is None else a[:, pairs] for a in flat))]
-        return [(idx, *(None if a is None else a[:w, pairs[idx]] for a in flat)) for w, idx in width_buckets(widths, K)]
+        widths = self._widths.ravel()[pairs]
+        if widths.size == 0 or (self.storage == "padded" and not worth_bucketing(widths, K)):
+            blocks = [(slice(None), *self._atoms.gather(pairs, K))]
+        else:
+            blocks = [(idx, *self._atoms.gather(pairs[idx], w)) for w, idx in width_buckets(widths, K)]
+        return blocks if outcome_costs else [(*b[:3], None) for b in blocks]
+
+    def positive_atoms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every transition of positive probability: ``(pairs, succ, prob)``, flat arrays in pair
+        order (pair ``s * A + a``), the kernel as a list of edges."""
+        return self._atoms.positive()
 
     @cached_property
     def reverse_pairs(self) -> tuple[np.ndarray, np.ndarray]:
@@ -466,11 +482,9 @@ class SSP:
         probability of moving to state ``t`` are ``pairs[indptr[t]:indptr[t + 1]]``. Every
         attractor computation needs it; computed once per SSP.
         """
-        S, A, K = self._succ.shape
-        pos = self._prob > 0
-        rows = self._succ[pos].astype(np.int64)
-        cols = np.broadcast_to((np.arange(S)[:, None] * A + np.arange(A)[None, :])[:, :, None], (S, A, K))[pos]
-        M = sp.csr_array((np.ones(rows.size, dtype=np.int8), (rows, cols)), shape=(S, S * A))
+        cols, rows, _ = self.positive_atoms()
+        M = sp.csr_array((np.ones(rows.size, dtype=np.int8), (rows.astype(np.int64), cols)),
+                         shape=(self.n_states, self._widths.size))  # fmt: skip
         M.sum_duplicates()
         indptr, pairs = M.indptr.astype(np.int64), M.indices.astype(np.int64)
         indptr.flags.writeable = pairs.flags.writeable = False
@@ -479,16 +493,18 @@ class SSP:
     # ------------------------------------------------------------------ conversions
     def to_dense(self) -> tuple[np.ndarray, np.ndarray]:
         """Return ``(P, cost)`` with ``P`` of shape (A, S, S) and ``cost`` of shape (S, A)."""
-        S, A, K = self._succ.shape
+        S, A = self.n_states, self.n_actions
+        pairs, succ, prob = self.positive_atoms()
         P = np.zeros((A, S, S))
-        s_idx = np.broadcast_to(np.arange(S)[:, None, None], (S, A, K))
-        a_idx = np.broadcast_to(np.arange(A)[None, :, None], (S, A, K))
-        np.add.at(P, (a_idx, s_idx, self._succ), self._prob)
+        np.add.at(P, (pairs % A, pairs // A, succ), prob)
         return P, self._cost.copy()
 
     def to_sparse(self) -> list[sp.csr_array]:
-        """Return the kernel as a list of one CSR array (S, S) per action."""
-        return [self.transition_matrix(np.full(self.n_states, a)) for a in range(self.n_actions)]
+        """The kernel as one CSR array (S, S) per action; rows of missing actions are empty."""
+        S, A = self.n_states, self.n_actions
+        pairs, succ, prob = self.positive_atoms()
+        keep = [self._available.ravel()[pairs] & (pairs % A == a) for a in range(A)]
+        return [sp.csr_array((prob[k], (pairs[k] // A, succ[k])), shape=(S, S)) for k in keep]
 
     def policy_kernel(self, policy, *, trim: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Successors and probabilities under a stationary policy.
@@ -505,26 +521,34 @@ class SSP:
         -------
         succ, prob : ndarray of shape (S, K), or (S, policy_width(policy)) with ``trim``
         """
-        policy = self.check_policy(policy)
-        rows = np.arange(self.n_states)
-        if trim:
-            w = self.policy_width(policy)
-            return self._succ[rows, policy, :w], self._prob[rows, policy, :w]
-        return self._succ[rows, policy], self._prob[rows, policy]
+        pairs = np.arange(self.n_states) * self.n_actions + self.check_policy(policy)
+        return tuple(self.pair_rows(pairs, None if trim else self.n_successors))
+
+    def pair_rows(self, pairs: np.ndarray, width: int | None = None, *, outcome_costs: bool = False) -> list:
+        """``[succ, prob]`` (and the outcome costs, or None) of some pairs' rows, shape (n, width).
+
+        ``pairs`` are flat indices ``s * A + a``; ``width`` defaults to their largest
+        :attr:`atom_widths`, beyond which every slot has probability 0. The slots are the
+        padded layout's, whatever the :attr:`storage`.
+        """
+        pairs = np.asarray(pairs, dtype=np.int64)
+        if width is None:
+            width = int(self._widths.ravel()[pairs].max()) if pairs.size else 1
+        rows = self._atoms.rows(pairs, width)
+        return rows if outcome_costs else rows[:2]
 
     def policy_width(self, policy) -> int:
         """The number of successor slots a policy's rows need: its largest :attr:`atom_widths`."""
         policy = self.check_policy(policy)
-        return int(self.atom_widths[np.arange(self.n_states), policy].max())
+        return int(self._widths[np.arange(self.n_states), policy].max())
 
     def policy_outcome_cost(self, policy, *, trim: bool = False) -> np.ndarray | None:
         """The outcome costs of a policy's successor slots, shape (S, K) or, with ``trim``, as
         :meth:`policy_kernel` (None without outcome costs)."""
-        if self._tcost is None:
+        if not self._has_tcost:
             return None
-        policy = self.check_policy(policy)
-        rows = np.arange(self.n_states)
-        return self._tcost[rows, policy, : self.policy_width(policy)] if trim else self._tcost[rows, policy]
+        pairs = np.arange(self.n_states) * self.n_actions + self.check_policy(policy)
+        return self.pair_rows(pairs, None if trim else self.n_successors, outcome_costs=True)[2]
 
     def transition_matrix(self, policy, q=None) -> sp.csr_array:
         """The (S, S) transition matrix of a policy, optionally with distorted probabilities.
@@ -547,20 +571,7 @@ class SSP:
 
     def check_policy(self, policy) -> np.ndarray:
         """Validate a stationary policy and return it as an int ndarray of shape (S,)."""
-        pol = np.asarray(policy)
-        if pol.shape != (self.n_states,):
-            raise ValueError(f"policy must have shape ({self.n_states},), got {pol.shape}")
-        if not np.issubdtype(pol.dtype, np.integer):
-            raise ValueError(f"policy must contain integer actions, got dtype {pol.dtype}")
-        bad = np.flatnonzero((pol < 0) | (pol >= self.n_actions))
-        if bad.size:
-            s = int(bad[0])
-            raise ValueError(f"policy[{s}] = {int(pol[s])} is not an action in [0, {self.n_actions})")
-        bad = np.flatnonzero(~self._available[np.arange(self.n_states), pol])
-        if bad.size:
-            s = int(bad[0])
-            raise ValueError(f"policy[{s}] = {int(pol[s])} is not available in state {s}")
-        return pol.astype(np.intp, copy=False)
+        return valid_policy(policy, self._available)
 
     def __repr__(self) -> str:
         g = self.goal if np.ndim(self.goal) == 0 else self._goals.tolist()

@@ -155,17 +155,23 @@ def risk_values(
     -------
     ndarray of shape (n_states, n_actions), (len(states), n_actions) or (n_states,)
     """
-    succT, probT = ssp.atoms_first
-    tcT = ssp.outcome_cost_first if outcome_costs else None
-    widths = ssp.atom_widths
     if policy is not None:  # the policy's atoms only, trimmed by width
         pairs = np.arange(ssp.n_states) * ssp.n_actions + policy
         return block_values(risk, J, ssp.pair_atoms(pairs, outcome_costs=outcome_costs), ssp.n_states, warm)
+    if states is None and ssp.atom_buckets is not None:
+        return bucket_values(ssp, risk, J, warm, outcome_costs)
+    if states is not None and ssp.storage == "ragged":  # the states' pairs, by width
+        A = ssp.n_actions
+        pairs = (np.asarray(states)[:, None] * A + np.arange(A)).ravel()
+        flat_warm = None if warm is None else warm.reshape(-1)
+        blocks = ssp.pair_atoms(pairs, outcome_costs=outcome_costs)
+        return block_values(risk, J, blocks, pairs.size, flat_warm).reshape(-1, A)
+    succT, probT = ssp.atoms_first
+    tcT = ssp.outcome_cost_first if outcome_costs else None
+    widths = ssp.atom_widths
     if states is not None:
         succT, probT, widths = succT[:, states], probT[:, states], widths[states]
         tcT = None if tcT is None else tcT[:, states]
-    elif ssp.atom_buckets is not None:
-        return bucket_values(ssp, risk, J, warm, outcome_costs)
     vT = J[succT] if tcT is None else J[succT] + tcT  # the outcome's cost, then the value
     val, w = kernel_values(risk, vT, probT, widths, warm)
     if w is not None and warm is not None:

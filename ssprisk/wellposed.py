@@ -80,7 +80,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .graph import Attractor, attractor, graph_escape, reachers, risk_escape, robust_attractor
+from .graph import Attractor, attractor, edge_reachers, graph_escape, risk_escape, robust_attractor
 from .mdp import SSP, check_ssp
 from .operators import block_values
 from .risk import Expectation, RiskMeasure, check_risk
@@ -398,8 +398,8 @@ def _traps(ssp: SSP, F: np.ndarray) -> np.ndarray:
     """The states outside F that reach the goal under no policy (in the graph of all actions)."""
     if F.all():
         return np.empty(0, dtype=np.int64)
-    S = ssp.n_states
-    reach = reachers(ssp.succ.reshape(S, -1), ssp.prob.reshape(S, -1), np.ones(S, bool), ssp.is_goal)
+    pairs, succ, _ = ssp.positive_atoms()
+    reach = edge_reachers(pairs // ssp.n_actions, succ, np.ones(ssp.n_states, bool), ssp.is_goal)
     return np.flatnonzero(~reach & ~F)
 
 

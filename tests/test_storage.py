@@ -1,0 +1,193 @@
+"""Ragged storage (``SSP(storage="ragged")``) against the padded layout it replaces.
+
+Every public view of the kernel must be the same array whichever way the SSP stores it, and
+every solver, certificate and graph routine must give the same answer: the ragged storage
+only changes where the transitions live, never a value.
+"""
+
+import pickle
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import ssprisk
+from ssprisk import SSP
+from ssprisk.graph import robust_attractor, shortest_path_policy, zero_cost_trap
+from ssprisk.operators import q_values, risk_values
+from ssprisk.rover import RoverGrid
+
+RISKS = [ssprisk.Expectation(), ssprisk.CVaR(0.4), ssprisk.EVaR(0.6)]
+
+
+def random_model(seed: int, *, outcome=False, missing=False, free=False):
+    """Padded arrays of a random SSP whose pairs have 1 to K successors (unsorted, some
+    duplicated, padding anywhere), goal = the last state."""
+    rng = np.random.default_rng(seed)
+    S, A, K = int(rng.integers(3, 14)), int(rng.integers(1, 4)), int(rng.integers(3, 13))
+    succ = rng.integers(0, S, size=(S, A, K))
+    prob = rng.random((S, A, K)) * (rng.random((S, A, K)) < 0.3)
+    prob[..., int(rng.integers(K))] += 0.1  # at least one outcome per pair
+    prob[0, 0, :] = 1.0  # one wide pair, so the others are padded
+    prob /= prob.sum(axis=-1, keepdims=True)
+    cost = rng.uniform(0.5, 2.0, size=(S, A)) * (rng.random((S, A)) > (0.4 if free else 0.0))
+    g = S - 1
+    succ[g], prob[g], cost[g] = g, 0.0, 0.0
+    prob[g, :, 0] = 1.0
+    tc = np.where(rng.random((S, A, K)) < 0.3, rng.uniform(0, 3, (S, A, K)), 0.0) if outcome else None
+    if tc is not None:
+        tc[g] = 0.0
+    available = None
+    if missing:
+        available = rng.random((S, A)) < 0.7
+        available[:, 0] = True
+    return dict(succ=succ, prob=prob, cost=cost, goal=g, start=0, available=available, outcome_cost=tc)
+
+
+def pair(seed, **kw):
+    model = random_model(seed, **kw)
+    return SSP(**model, storage="padded"), SSP(**model, storage="ragged")
+
+
+def same(a, b):
+    if a is None or b is None:
+        assert a is None and b is None
+        return
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 10**6), st.booleans(), st.booleans())
+def test_every_view_of_the_kernel_is_the_padded_one(seed, outcome, missing):
+    P, R = pair(seed, outcome=outcome, missing=missing)
+    assert (P.storage, R.storage) == ("padded", "ragged")
+    S, A = P.n_states, P.n_actions
+    assert (R.n_states, R.n_actions, R.n_successors) == (S, A, P.n_successors)
+    for name in ("succ", "prob", "outcome_cost", "atom_widths", "cost", "available", "step_cost_min",
+                 "step_cost_min_nongoal", "reverse_pairs"):  # fmt: skip
+        a, b = getattr(P, name), getattr(R, name)
+        for x, y in zip(a, b, strict=True) if isinstance(a, tuple) else [(a, b)]:
+            same(x, y)
+    assert P.max_cost == R.max_cost
+    for x, y in zip(P.atoms_first, R.atoms_first, strict=True):
+        same(x, y)
+    same(P.outcome_cost_first, R.outcome_cost_first)
+    for x, y in zip(P.positive_atoms(), R.positive_atoms(), strict=True):
+        same(x, y)
+    rng = np.random.default_rng(seed)
+    pol = np.array([rng.choice(np.flatnonzero(P.available[s])) for s in range(S)])
+    for trim in (False, True):
+        for x, y in zip(P.policy_kernel(pol, trim=trim), R.policy_kernel(pol, trim=trim), strict=True):
+            same(x, y)
+        same(P.policy_outcome_cost(pol, trim=trim), R.policy_outcome_cost(pol, trim=trim))
+    assert P.policy_width(pol) == R.policy_width(pol)
+    same(P.transition_matrix(pol).toarray(), R.transition_matrix(pol).toarray())
+    for x, y in zip(P.to_dense(), R.to_dense(), strict=True):
+        same(x, y)
+    for x, y in zip(P.to_sparse(), R.to_sparse(), strict=True):
+        same(x.toarray(), y.toarray())
+    pairs = rng.permutation(S * A)[: int(rng.integers(1, S * A + 1))]
+    for w in (None, P.n_successors):
+        for x, y in zip(
+            P.pair_rows(pairs, w, outcome_costs=True), R.pair_rows(pairs, w, outcome_costs=True), strict=True
+        ):
+            same(x, y)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 10**6), st.booleans())
+def test_the_atom_blocks_hold_the_padded_atoms(seed, outcome):
+    """Both storages' blocks cover each pair once, and hold the padded layout's first atoms."""
+    P, R = pair(seed, outcome=outcome)
+    K = P.n_successors
+    flat = [a.reshape(K, -1) for a in (*P.atoms_first, *([P.outcome_cost_first] if outcome else []))]
+    rng = np.random.default_rng(seed)
+    for pairs in (np.arange(P.n_states * P.n_actions), rng.permutation(P.n_states * P.n_actions)[:5]):
+        for ssp in (P, R):
+            seen = np.zeros(pairs.size, int)
+            for slots, succT, probT, tcT in ssp.pair_atoms(pairs, outcome_costs=True):
+                seen[slots] += 1
+                w = succT.shape[0]
+                same(succT, flat[0][:w, pairs[slots]])
+                same(probT, flat[1][:w, pairs[slots]])
+                same(tcT, flat[2][:w, pairs[slots]] if outcome else None)
+                assert np.all(flat[1][w:, pairs[slots]] == 0)  # nothing left out
+            assert np.all(seen == 1)
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("risk", RISKS, ids=repr)
+def test_solvers_answer_the_same_on_both_storages(seed, risk):
+    P, R = pair(seed, outcome=seed % 2 == 1, missing=seed % 3 == 2)
+    for method in ("newton", "pi", "vi"):
+        a, b = (ssprisk.solve(m, risk, method=method, on_failure="return") for m in (P, R))
+        assert a.status == b.status
+        finite = np.isfinite(a.J)
+        same(finite, np.isfinite(b.J))
+        np.testing.assert_allclose(b.J[finite], a.J[finite], rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_graph_routines_and_operators_agree_on_both_storages(seed):
+    P, R = pair(seed, outcome=seed % 2 == 0, missing=seed % 4 == 1, free=True)
+    J = np.random.default_rng(seed).uniform(0, 5, P.n_states)
+    J[P.is_goal] = 0.0
+    same(zero_cost_trap(P), zero_cost_trap(R))
+    same(shortest_path_policy(P), shortest_path_policy(R))
+    for risk in RISKS:
+        a, b = robust_attractor(P, risk, mode="some"), robust_attractor(R, risk, mode="some")
+        same(a.layer_of, b.layer_of)
+        np.testing.assert_allclose(risk_values(R, risk, J), risk_values(P, risk, J), rtol=1e-12, atol=1e-12)
+        states = np.array([0, P.n_states - 1])
+        np.testing.assert_allclose(risk_values(R, risk, J, states=states), risk_values(P, risk, J, states=states),
+                                   rtol=1e-12, atol=1e-12)  # fmt: skip
+        np.testing.assert_allclose(q_values(R, risk, J), q_values(P, risk, J), rtol=1e-12, atol=1e-12)
+        ca, cb = ssprisk.robust_certificate(P, risk), ssprisk.robust_certificate(R, risk)
+        assert (ca.finite, ca.all_policies_finite, ca.tau) == (cb.finite, cb.all_policies_finite, cb.tau)
+        same(ca.finite_states, cb.finite_states)
+        same(ca.traps, cb.traps)
+        assert ca.bound == pytest.approx(cb.bound, rel=1e-12)
+
+
+def test_auto_storage_is_ragged_exactly_where_padding_wastes_half_the_slots():
+    grid = RoverGrid(6, 6, seed=0).ssp
+    assert grid.storage == "padded"  # five successors nearly everywhere: the padded fast path
+    P, R = pair(3)
+    assert SSP(**random_model(3)).storage == "ragged"
+    assert R.nbytes < P.nbytes
+    with pytest.raises(ValueError, match="storage must be one of"):
+        SSP(**random_model(3), storage="csr")
+
+
+def test_ragged_memory_is_proportional_to_the_transitions():
+    """A csma-like model: one pair of 64 successors, the others one or two. Ragged storage
+    holds at most three times the CSR size of the kernel; padded holds about 40 times."""
+    rng = np.random.default_rng(0)
+    S, A, K = 20_000, 2, 64
+    succ, prob = np.zeros((S, A, K), int), np.zeros((S, A, K))
+    succ[:, :, 0] = np.minimum(np.arange(S) + 1, S - 1)[:, None]
+    succ[:, :, 1] = rng.integers(0, S, (S, A))
+    prob[:, :, 0] = 0.7
+    prob[:, :, 1] = 0.3
+    succ[0, 0], prob[0, 0] = np.arange(1, K + 1), 1 / K
+    succ[-1], prob[-1] = S - 1, 0.0
+    prob[-1, :, 0] = 1.0
+    cost = np.ones((S, A))
+    cost[-1] = 0
+    ssp = SSP(succ, prob, cost, goal=S - 1, start=0)
+    assert ssp.storage == "ragged"
+    csr = sp.csr_array(ssp.to_sparse()[0])  # one action's matrix: half of the kernel
+    csr_bytes = 2 * (csr.data.nbytes + csr.indices.nbytes + csr.indptr.nbytes)
+    assert ssp.nbytes <= 3 * csr_bytes
+    assert SSP(succ, prob, cost, goal=S - 1, start=0, storage="padded").nbytes > 10 * csr_bytes
+
+
+def test_ragged_ssp_pickles_and_simulates():
+    P, R = pair(5)
+    R2 = pickle.loads(pickle.dumps(R))
+    assert R2.storage == "ragged"
+    same(R2.succ, P.succ)
+    sol = ssprisk.solve(R2, "cvar:0.5")
+    np.testing.assert_allclose(sol.J, ssprisk.solve(P, "cvar:0.5").J, rtol=1e-9)
