@@ -106,7 +106,8 @@ def test_a_killed_sweep_resumes_with_each_task_exactly_once(tmp_path, serial):
     (tmp_path / "tests_spec.py").write_text(f"SPEC = {SPEC!r}\n")
     proc = subprocess.Popen([sys.executable, "-c", script], cwd=tmp_path)
     deadline = time.monotonic() + 120
-    while len(list((out / "parts").glob("*.parquet"))) < 3 and time.monotonic() < deadline:
+    # finished parts only: pathlib's "*" also matches the hidden temporary file of a part being written
+    while len(list((out / "parts").glob("part-*.parquet"))) < 3 and time.monotonic() < deadline:
         time.sleep(0.02)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
