@@ -9,7 +9,17 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-BENCHMARKS = ["risk_kernels", "solvers", "paper_sizes", "monte_carlo", "scaling", "sweep", "storm", "certificate"]
+BENCHMARKS = [
+    "risk_kernels",
+    "solvers",
+    "paper_sizes",
+    "monte_carlo",
+    "scaling",
+    "sweep",
+    "storm",
+    "certificate",
+    "memory",
+]
 
 
 @pytest.mark.parametrize("name", BENCHMARKS)
