@@ -199,14 +199,26 @@ class RaggedAtoms:
     def gather(self, pairs: np.ndarray, w: int) -> list:
         """``[succT, probT, tcT]`` of shape (w, len(pairs)), atoms first (``tcT`` None without
         outcome costs): the first ``w`` slots of each pair as the padded layout holds them."""
+        return self._scatter(pairs, w, rows_first=False)
+
+    def _scatter(self, pairs, w: int, rows_first: bool) -> list:
+        """The padding first (own state, probability 0), then each pair's real slots written in:
+        a fill of the output plus work in proportion to the transitions."""
         pairs = np.asarray(pairs, dtype=np.int64)
+        n = pairs.size
         start = self.indptr[pairs]
-        k = np.arange(w)[:, None]
-        inside = k < (self.indptr[pairs + 1] - start)
-        idx = np.where(inside, start + k, 0)
+        length = np.minimum(self.indptr[pairs + 1] - start, w)
+        col = np.repeat(np.arange(n), length)  # the pair of each real slot, and its slot k
+        k = np.arange(col.size) - np.repeat(np.cumsum(length) - length, length)
+        src = np.repeat(start, length) + k
+        at = (col, k) if rows_first else (k, col)
         own = (pairs // self.n_actions).astype(self.succ.dtype)
-        out = [np.where(inside, self.succ[idx], own), np.where(inside, self.prob[idx], 0.0)]
-        out.append(None if self.tcost is None else np.where(inside, self.tcost[idx], 0.0))
+        shape = (n, w) if rows_first else (w, n)
+        out = [np.array(np.broadcast_to(own[:, None] if rows_first else own, shape))]
+        out += [None if a is None else np.zeros(shape) for a in (self.prob, self.tcost)]
+        for o, a in zip(out, (self.succ, self.prob, self.tcost), strict=True):
+            if o is not None:
+                o[at] = a[src]
         return out
 
     def padded(self) -> list:
@@ -231,7 +243,7 @@ class RaggedAtoms:
 
     def rows(self, pairs: np.ndarray, w: int) -> list:
         """``[succ, prob, tcost]`` of shape (len(pairs), w): some pairs' rows, first ``w`` slots."""
-        return [None if a is None else np.ascontiguousarray(a.T) for a in self.gather(pairs, w)]
+        return self._scatter(pairs, w, rows_first=True)
 
     def positive(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(pairs, succ, prob)`` of every slot of positive probability, in pair order."""
