@@ -17,9 +17,9 @@ import numpy as np
 
 from .errors import ConvergenceError, IllPosedError
 from .evaluation import IterationRecord, SolveContext, evaluate, ill_posed_solution, make_context
-from .graph import attractor, longest_run, reachers, risk_escape, zero_cost_trap
+from .graph import attractor, edge_reachers, longest_run, risk_escape, zero_cost_trap
 from .mdp import SSP, check_ssp
-from .operators import check_values, q_values
+from .operators import block_edges, check_values, policy_rows, q_values
 from .risk import Expectation, RiskMeasure, check_risk
 from .settings import EvaluateSettings
 from .solution import Solution, SolverStats
@@ -319,8 +319,8 @@ def _robustly_proper(ctx: SolveContext, policy: np.ndarray) -> bool:
     ssp = ctx.ssp
     if isinstance(ctx.risk, Expectation):
         # the envelope is {p}: robustly proper is proper, plain reachability in the policy's graph
-        succ, prob = ssp.policy_kernel(policy, trim=True)
-        return bool(np.all(reachers(succ, prob, np.ones(ssp.n_states, bool), ssp.is_goal)[ctx.unknown]))
+        tail, head, _ = block_edges(policy_rows(ssp, policy), ssp.n_states)
+        return bool(np.all(edge_reachers(tail, head, np.ones(ssp.n_states, bool), ssp.is_goal)[ctx.unknown]))
     only = np.zeros((ssp.n_states, ssp.n_actions), bool)
     only[np.arange(ssp.n_states), policy] = True
     att = attractor(ssp, risk_escape(ssp, ctx.risk), mode="some", allowed=only)

@@ -28,17 +28,18 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import ConvergenceWarning, IllPosedError, warn
-from .graph import reachers, usable_actions, zero_cost_trap
+from .graph import edge_reachers, reachers, usable_actions, zero_cost_trap
 from .linalg import (
     AMG_MIN_UNKNOWNS,
     AbsorbingSolver,
     SingularSystemError,
     edge_symmetry,
+    edge_system,
     resolve_linear_solver,
     restricted_system,
 )
 from .mdp import SSP, check_ssp
-from .operators import policy_values, relative_residual
+from .operators import block_edges, policy_rows, policy_values, relative_residual
 from .progress import IterationProgress
 from .risk import RiskMeasure, check_risk
 from .solution import Solution
@@ -226,10 +227,11 @@ def make_context(
 
 
 def worst_case_solve(
-    ctx: SolveContext, policy: np.ndarray, q: np.ndarray, x0: np.ndarray | None = None, rtol: float = 1e-13
+    ctx: SolveContext, policy: np.ndarray, q: list, x0: np.ndarray | None = None, rtol: float = 1e-13
 ) -> tuple[np.ndarray | None, str]:
-    """Solve :math:`(I - Q) J = c_\\mu` on the unknown states; Q puts ``q`` on the policy's successors
-    (shape (S, w), the slots of ``ssp.policy_kernel(policy, trim=True)``).
+    r"""Solve :math:`(I - Q) J = c_\mu` on the unknown states; Q puts ``q`` on the policy's successors
+    (the blocks of :func:`ssprisk.operators.policy_rows` with ``q`` as their probabilities, as
+    :func:`ssprisk.operators.policy_values` returns them).
 
     ``x0`` (shape (S,)) warm-starts an iterative backend, which stops at the relative
     residual ``rtol`` (see :meth:`ssprisk.linalg.AbsorbingSolver.solve`). Returns ``(J, "")``,
@@ -237,20 +239,27 @@ def worst_case_solve(
     the system is singular.
     """
     ssp = ctx.ssp
-    succ, _ = ssp.policy_kernel(policy, trim=True)  # q has the policy's width (see policy_values)
     unk = ctx.unknown
-    bad = unk & ~reachers(succ, q, unk, ssp.is_goal)
+    qc = np.zeros(ssp.n_states)  # the expected outcome cost under the linearizing kernel
+    for slots, _, qb, tc in q:
+        if tc is not None:
+            qc[slots] = (qb * tc).sum(axis=1)
+    if len(q) == 1 and isinstance(q[0][0], slice):  # every state's rows in one block: the padded fast path
+        _, succ, qb, _ = q[0]
+        reach = reachers(succ, qb, unk, ssp.is_goal)
+        idx, A = restricted_system(succ, qb, unk)
+    else:
+        tail, head, w = block_edges(q, ssp.n_states)
+        reach = edge_reachers(tail, head, unk, ssp.is_goal)
+        idx, A = edge_system(tail, head, w, unk)
+    bad = unk & ~reach
     if bad.any():
         first = int(np.flatnonzero(bad)[0])
         return (
             None,
             f"the worst-case kernel is improper: {int(bad.sum())} state(s) (e.g. {first}) cannot reach the goal",
         )
-    idx, A = restricted_system(succ, q, unk)
-    b = ssp.cost[idx, policy[idx]]
-    tc = ssp.policy_outcome_cost(policy, trim=True)
-    if tc is not None:  # the expected outcome cost under the linearizing kernel
-        b = b + (q[idx] * tc[idx]).sum(axis=1)
+    b = ssp.cost[idx, policy[idx]] + qc[idx]
     try:
         x = ctx.lin.solve(A, b, x0=None if x0 is None else x0[idx], rtol=rtol)
     except SingularSystemError as exc:  # singular to working precision
@@ -294,7 +303,7 @@ def evaluate(
     residuals: list[float] = []
     fallbacks = 0
     if J0 is None:
-        J, reason = worst_case_solve(ctx, policy, ssp.policy_kernel(policy, trim=True)[1])
+        J, reason = worst_case_solve(ctx, policy, policy_rows(ssp, policy))
         if J is None and "overflow" in reason:
             return IterationRecord(
                 None, policy, 0, residuals, OVERFLOW, f"the policy's values are beyond double precision ({reason})"

@@ -62,6 +62,7 @@ __all__ = [
     "resolve_linear_solver",
     "restricted_system",
     "edge_symmetry",
+    "edge_system",
     "structural_symmetry",
     "AMG_MIN_SYMMETRY",
 ]
@@ -165,6 +166,22 @@ def restricted_system(succ: np.ndarray, weight: np.ndarray, unknown: np.ndarray)
     data = np.concatenate([np.ones((n, 1)), np.where(inside, -w, 0.0)], axis=1)
     indptr = np.arange(0, n * (K + 1) + 1, K + 1)
     A = sp.csr_array((data.ravel(), indices.ravel(), indptr), shape=(n, n))
+    A.sum_duplicates()
+    return idx, A
+
+
+def edge_system(tail: np.ndarray, head: np.ndarray, weight: np.ndarray, unknown: np.ndarray):
+    """:func:`restricted_system` from flat edges ``tail -> head`` of ``weight`` (ragged kernels,
+    :func:`ssprisk.operators.block_edges`): the same ``(idx, A)``, in time linear in the edges."""
+    idx = np.flatnonzero(unknown)
+    n = idx.size
+    pos = np.full(unknown.size, -1)
+    pos[idx] = np.arange(n)
+    r, c = pos[tail], pos[head]
+    keep = (r >= 0) & (c >= 0) & (weight != 0)
+    diag = np.arange(n)
+    rows, cols = np.concatenate([diag, r[keep]]), np.concatenate([diag, c[keep]])
+    A = sp.csr_array((np.concatenate([np.ones(n), -weight[keep]]), (rows, cols)), shape=(n, n))
     A.sum_duplicates()
     return idx, A
 

@@ -34,6 +34,8 @@ __all__ = [
     "greedy_policy",
     "bellman_operator",
     "policy_values",
+    "policy_rows",
+    "block_edges",
     "policy_operator",
     "relative_residual",
     "bellman_residual",
@@ -334,9 +336,9 @@ def policy_values(
     policy : ndarray of int, shape (n_states,)
     with_q : bool, optional
         Also return the worst-case distributions :math:`q^\star` on the policy's successor
-        slots, shape (n_states, w) with ``w = ssp.policy_width(policy)`` (the slots of
-        ``ssp.policy_kernel(policy, trim=True)``): the kernel of the exact linearization
-        :math:`\sigma(J') \ge \langle q^\star, J'\rangle` with equality at ``J``.
+        slots: the kernel of the exact linearization :math:`\sigma(J') \ge \langle q^\star,
+        J'\rangle` with equality at ``J``, as the blocks of :func:`policy_rows` with ``q`` in
+        place of the probabilities.
     warm : ndarray of shape (n_states,), optional
         The measure's restart points for the policy's pairs; updated in place.
 
@@ -344,20 +346,51 @@ def policy_values(
     -------
     TJ : ndarray of shape (n_states,)
         Zero on the goal.
-    q : ndarray of shape (n_states, w) or None
+    q : list of ``(slots, succ, q, tcost)`` or None
     """
     rows = np.arange(ssp.n_states)
     if with_q:
-        succ, prob = ssp.policy_kernel(policy, trim=True)
-        tc = ssp.policy_outcome_cost(policy, trim=True)
-        val, q, w = risk.worst_case_kernel(J[succ] if tc is None else J[succ] + tc, prob, warm)
-        if w is not None and warm is not None:
-            warm[...] = w
+        val, q = np.empty(ssp.n_states), []
+        for slots, succ, prob, tc in policy_rows(ssp, policy):
+            vT = J[succ] if tc is None else J[succ] + tc
+            val[slots], qb, w = risk.worst_case_kernel(vT, prob, None if warm is None else warm[slots])
+            if w is not None and warm is not None:
+                warm[slots] = w
+            q.append((slots, succ, qb, tc))
     else:
         val, q = risk_values(ssp, risk, J, policy=policy, warm=warm), None
     TJ = ssp.cost[rows, policy] + val
     TJ[ssp.is_goal] = 0.0
     return TJ, q
+
+
+def policy_rows(ssp: SSP, policy: np.ndarray) -> list:
+    """A policy's successor rows, trimmed and grouped by width: ``[(slots, succ, prob, tcost)]``.
+
+    ``slots`` selects states (a slice or an index array); ``succ``, ``prob`` (and ``tcost``,
+    or None) have shape (len(slots), w). On padded storage this is one block of every state,
+    the arrays of ``ssp.policy_kernel(policy, trim=True)``. On ragged storage a single wide
+    pair would pad every row to its width (csma2_6: 64 slots for 2.4 successors a row), so
+    the policy's pairs are grouped by width as :attr:`ssprisk.SSP.atom_buckets` groups all
+    pairs: memory in proportion to the policy's transitions.
+    """
+    pairs = np.arange(ssp.n_states) * ssp.n_actions + policy
+    widths, K = ssp.atom_widths.ravel()[pairs], ssp.n_successors
+    if ssp.storage == "padded" or not worth_bucketing(widths, K):
+        return [(slice(None), *ssp.pair_rows(pairs, outcome_costs=True))]
+    return [(idx, *ssp.pair_rows(pairs[idx], w, outcome_costs=True)) for w, idx in width_buckets(widths, K)]
+
+
+def block_edges(blocks: list, n_states: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(tail, head, weight)``: the positive entries of :func:`policy_rows`-like blocks as flat
+    edges ``state -> successor`` (for :func:`ssprisk.graph.edge_reachers`,
+    :func:`ssprisk.linalg.edge_system`)."""
+    states = np.arange(n_states)
+    parts = []
+    for slots, succ, w, *_ in blocks:
+        pos = w > 0
+        parts.append((np.broadcast_to(states[slots][:, None], succ.shape)[pos], succ[pos], w[pos]))
+    return tuple(np.concatenate(a) for a in zip(*parts, strict=True))
 
 
 def policy_operator(ssp: SSP, risk: RiskMeasure, J, policy) -> np.ndarray:

@@ -15,8 +15,10 @@ from hypothesis import strategies as st
 
 import ssprisk
 from ssprisk import SSP
+from ssprisk.atoms import worth_bucketing
 from ssprisk.graph import robust_attractor, shortest_path_policy, zero_cost_trap
-from ssprisk.operators import q_values, risk_values
+from ssprisk.linalg import edge_system, restricted_system
+from ssprisk.operators import block_edges, policy_rows, q_values, risk_values
 from ssprisk.rover import RoverGrid
 
 RISKS = [ssprisk.Expectation(), ssprisk.CVaR(0.4), ssprisk.EVaR(0.6)]
@@ -161,13 +163,12 @@ def test_auto_storage_is_ragged_exactly_where_padding_wastes_half_the_slots():
         SSP(**random_model(3), storage="csr")
 
 
-def test_ragged_memory_is_proportional_to_the_transitions():
-    """A csma-like model: one pair of 64 successors, the others one or two. Ragged storage
-    holds at most three times the CSR size of the kernel; padded holds about 40 times."""
+def csma_like(S=20_000, storage="auto"):
+    """One pair of 64 successors, every other pair two: a csma-like kernel."""
     rng = np.random.default_rng(0)
-    S, A, K = 20_000, 2, 64
+    A, K = 2, 64
     succ, prob = np.zeros((S, A, K), int), np.zeros((S, A, K))
-    succ[:, :, 0] = np.minimum(np.arange(S) + 1, S - 1)[:, None]
+    succ[:, :, 0] = np.where(np.arange(S) % 2 == 0, S - 1, np.minimum(np.arange(S) + 1, S - 1))[:, None]
     succ[:, :, 1] = rng.integers(0, S, (S, A))
     prob[:, :, 0] = 0.7
     prob[:, :, 1] = 0.3
@@ -175,13 +176,18 @@ def test_ragged_memory_is_proportional_to_the_transitions():
     succ[-1], prob[-1] = S - 1, 0.0
     prob[-1, :, 0] = 1.0
     cost = np.ones((S, A))
-    cost[-1] = 0
-    ssp = SSP(succ, prob, cost, goal=S - 1, start=0)
+    cost[-1], cost[0, 1] = 0, 100  # the solvers' policies use the wide pair
+    return SSP(succ, prob, cost, goal=S - 1, start=0, storage=storage)
+
+
+def test_ragged_memory_is_proportional_to_the_transitions():
+    """Ragged storage holds at most three times the CSR size of the kernel; padded about 40 times."""
+    ssp = csma_like()
     assert ssp.storage == "ragged"
     csr = sp.csr_array(ssp.to_sparse()[0])  # one action's matrix: half of the kernel
     csr_bytes = 2 * (csr.data.nbytes + csr.indices.nbytes + csr.indptr.nbytes)
     assert ssp.nbytes <= 3 * csr_bytes
-    assert SSP(succ, prob, cost, goal=S - 1, start=0, storage="padded").nbytes > 10 * csr_bytes
+    assert csma_like(storage="padded").nbytes > 10 * csr_bytes
 
 
 def test_ragged_ssp_pickles_and_simulates():
@@ -191,3 +197,48 @@ def test_ragged_ssp_pickles_and_simulates():
     same(R2.succ, P.succ)
     sol = ssprisk.solve(R2, "cvar:0.5")
     np.testing.assert_allclose(sol.J, ssprisk.solve(P, "cvar:0.5").J, rtol=1e-9)
+
+
+@pytest.mark.parametrize("seed", [*range(10), "csma"])
+def test_policy_rows_cover_each_state_once_with_its_trimmed_row(seed):
+    if seed == "csma":
+        P, R = csma_like(300, "padded"), csma_like(300, "ragged")
+    else:
+        P, R = pair(seed, outcome=seed % 2 == 0)
+    rng = np.random.default_rng(0 if seed == "csma" else seed)
+    pol = rng.integers(P.n_actions, size=P.n_states)
+    pol[0] = 0  # the wide pair: a ragged SSP groups the policy's rows by width if that saves half
+    succ, prob = P.policy_kernel(pol, trim=True)
+    tc = P.policy_outcome_cost(pol, trim=True)
+    assert len(policy_rows(P, pol)) == 1  # padded: one block, the trimmed policy kernel
+    blocks = policy_rows(R, pol)
+    assert (len(blocks) > 1) == worth_bucketing(R.atom_widths[np.arange(R.n_states), pol], R.n_successors)
+    assert seed != "csma" or len(blocks) > 1
+    seen = np.zeros(P.n_states, int)
+    for slots, s_b, p_b, tc_b in blocks:
+        seen[slots] += 1
+        w = s_b.shape[1]
+        same(s_b, succ[slots, :w])
+        same(p_b, prob[slots, :w])
+        same(tc_b, None if tc is None else tc[slots, :w])
+        assert np.all(prob[slots, w:] == 0)
+    assert np.all(seen == 1)
+    # the blocks' edges give the padded rows' linear system, entry for entry
+    unknown = ~P.is_goal & (rng.random(P.n_states) < 0.8)
+    idx, A = restricted_system(succ, prob, unknown)
+    idx2, A2 = edge_system(*block_edges(blocks, R.n_states), unknown)
+    same(idx, idx2)
+    np.testing.assert_allclose(A2.toarray(), A.toarray(), rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("risk", RISKS, ids=repr)
+def test_the_policy_blocks_give_the_padded_solve_on_a_csma_like_kernel(risk):
+    """The optimal policy uses the 64-successor pair, so a ragged solve's worst-case kernels and
+    linear systems are built block by block (``edge_system``), the padded one's from full rows."""
+    P, R = csma_like(300, "padded"), csma_like(300, "ragged")
+    for method in ("newton", "pi"):
+        a, b = ssprisk.solve(P, risk, method=method), ssprisk.solve(R, risk, method=method)
+        assert a.status == b.status == "optimal"
+        assert a.policy[0] == b.policy[0] == 0
+        np.testing.assert_allclose(b.J, a.J, rtol=1e-10)
+        same(a.policy, b.policy)
