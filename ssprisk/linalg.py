@@ -12,7 +12,12 @@ solve) :math:`I - W_{UU}` is a nonsingular M-matrix and :math:`x \ge 0` for :mat
 Two backends:
 
 * ``"direct"``: a fresh sparse LU (SuperLU through :func:`scipy.sparse.linalg.spsolve`).
-  Exact to round-off, and the fastest choice up to about :math:`10^4` unknowns. On a
+  Exact to round-off, and the fastest choice up to about :math:`10^4` unknowns. On nearly
+  acyclic graphs (PRISM protocols) the unknowns are first put in topological order of their
+  strongly connected components (:func:`scc_order`): the matrix is then block lower
+  triangular, and LU in that order fills in only next to the small diagonal blocks, so
+  SuperLU skips its column ordering (csma2_6: 25 instead of 60 ms; what Storm's topological
+  solver exploits). On a
   2-D grid its fill-in grows like :math:`n \log n` and its work like :math:`n^{3/2}`: about
   0.5 s at :math:`9\cdot 10^4` unknowns, but 34 s and 3.8 GB at :math:`10^6`.
 * ``"amg"``: BiCGSTAB preconditioned by one V-cycle of algebraic multigrid with approximate
@@ -50,6 +55,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
+import scipy.sparse.csgraph as csgraph
 import scipy.sparse.linalg as spla
 
 __all__ = [
@@ -63,6 +69,7 @@ __all__ = [
     "restricted_system",
     "edge_symmetry",
     "edge_system",
+    "scc_order",
     "structural_symmetry",
     "AMG_MIN_SYMMETRY",
 ]
@@ -315,6 +322,28 @@ def _flush_all() -> None:
         _LIBC.fflush(None)  # C stdio buffers (printf) of every stream
 
 
+def scc_order(A) -> np.ndarray | None:
+    r"""An order of the unknowns that makes ``A`` block lower triangular with small blocks, or None.
+
+    The strongly connected components of the graph of ``A`` (an entry :math:`A_{ij} \ne 0`
+    is an edge :math:`i \to j`), dependencies first: scipy labels the components in the
+    order its depth-first search completes them, which is a reverse topological order of
+    their condensation, so sorting by label puts every :math:`j` that row :math:`i` depends on
+    before :math:`i` or in its block. None when the components are too large for that to pay:
+    when :math:`\sum_C |C|^2` (a bound on the fill of LU in this order inside the blocks)
+    exceeds the number of entries of ``A``, e.g. on grid worlds, one component.
+
+    >>> A = sp.csr_array(np.array([[1.0, -0.5, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 1.0]]))
+    >>> scc_order(A).tolist()  # state 1 first: 0 and 2 depend on it
+    [1, 0, 2]
+    """
+    _, lab = csgraph.connected_components(A, directed=True, connection="strong")
+    sizes = np.bincount(lab)
+    if float(np.square(sizes, dtype=np.float64).sum()) > A.nnz:
+        return None
+    return np.argsort(lab, kind="stable")
+
+
 def _direct(A, b: np.ndarray) -> np.ndarray:
     with warnings.catch_warnings():
         warnings.simplefilter("error", spla.MatrixRankWarning)
@@ -322,7 +351,12 @@ def _direct(A, b: np.ndarray) -> np.ndarray:
             if A.shape[0] == 1:
                 with np.errstate(over="ignore"):  # an overflow is reported by the caller
                     return b / A.toarray()[0]
-            return np.atleast_1d(spla.spsolve(sp.csc_array(A), b))
+            order = scc_order(A)
+            if order is None:
+                return np.atleast_1d(spla.spsolve(sp.csc_array(A), b))
+            x = np.empty_like(b, dtype=np.float64)
+            x[order] = spla.spsolve(sp.csc_array(A[order][:, order]), b[order], permc_spec="NATURAL")
+            return x
         except (spla.MatrixRankWarning, RuntimeError) as exc:
             raise SingularSystemError(str(exc)) from exc
 

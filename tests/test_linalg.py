@@ -5,6 +5,7 @@ import os
 import numpy as np
 import pytest
 import scipy.sparse as sp
+import scipy.sparse.csgraph as csgraph
 from conftest import rel_err
 
 import ssprisk
@@ -223,3 +224,40 @@ def test_concurrent_captures_restore_standard_output(capfd):
     os.write(1, b"visible\n")
     assert capfd.readouterr().out == "visible\n"
     assert all(c >= 1 for c in counts) and max(counts) == 4  # each saw its own line, perhaps others'
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_scc_order_makes_nearly_acyclic_systems_block_triangular(seed):
+    """A random "protocol" kernel: mostly forward moves with a few short cycles. In the order
+    of ``scc_order`` every entry lies on or below the diagonal blocks, and the direct solve in
+    that order (no column ordering) gives the plain LU's solution."""
+    rng = np.random.default_rng(seed)
+    n = 400
+    perm = rng.permutation(n)  # hide the order
+    edges = []  # (from, to, probability)
+    for i in range(n):
+        edges += [(perm[i], perm[j], 0.3) for j in rng.integers(i + 1, n + 3, size=2) if j < n]  # j >= n: the goal
+        if i % 50 == 7:  # a short cycle back
+            edges.append((perm[i], perm[i - 3], 0.2))
+    r, c, w = (np.array(a) for a in zip(*edges, strict=True))
+    W = sp.csr_array((w, (r, c)), shape=(n, n))
+    A = sp.csr_array(sp.eye_array(n) - W)
+    order = linalg.scc_order(A)
+    assert order is not None and sorted(order.tolist()) == list(range(n))
+    _, lab = csgraph.connected_components(A, directed=True, connection="strong")
+    rank = np.empty(n, int)
+    rank[order] = np.arange(n)
+    r, c = A.nonzero()
+    assert np.all((rank[c] <= rank[r]) | (lab[c] == lab[r]))  # dependencies first
+    b = rng.uniform(0, 1, n)
+    x = AbsorbingSolver("direct").solve(A, b)
+    np.testing.assert_allclose(A @ x, b, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(x, sp.linalg.spsolve(sp.csc_array(A), b), rtol=1e-12)
+
+
+def test_scc_order_declines_grids():
+    ssp = RoverGrid(8, 8, seed=0).ssp
+    sol = ssprisk.solve(ssp, "e")
+    succ, prob = ssp.policy_kernel(sol.policy, trim=True)
+    _, A = restricted_system(succ, prob, ~ssp.is_goal)
+    assert linalg.scc_order(A) is None  # one component: the column ordering pays
