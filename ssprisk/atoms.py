@@ -10,11 +10,14 @@ proportional to the transitions.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
+import scipy.sparse as sp
 
 __all__ = [
     "AtomBucket",
+    "AtomViews",
     "BUCKET_MIN_PADDING",
     "PaddedAtoms",
     "RaggedAtoms",
@@ -186,10 +189,15 @@ class RaggedAtoms:
         keep = np.arange(succ.shape[-1]) < widths[..., None]
         indptr = np.zeros(widths.size + 1, dtype=np.int64)
         np.cumsum(widths.ravel(), out=indptr[1:])
-        arrays = [a[keep] for a in (succ, prob, *(() if tcost is None else (tcost,)))]
-        for a in (indptr, *arrays):
-            a.flags.writeable = False
-        return cls(indptr, arrays[0], arrays[1], arrays[2] if tcost is not None else None, *succ.shape[1:])
+        return cls.of(indptr, succ[keep], prob[keep], None if tcost is None else tcost[keep], *succ.shape[1:])
+
+    @classmethod
+    def of(cls, indptr, succ, prob, tcost, n_actions: int, K: int):
+        """The storage of canonical flat arrays (made read-only)."""
+        for a in (indptr, succ, prob, tcost):
+            if a is not None:
+                a.flags.writeable = False
+        return cls(indptr, succ, prob, tcost, n_actions, K)
 
     @property
     def nbytes(self) -> int:
@@ -250,3 +258,133 @@ class RaggedAtoms:
         pairs = np.repeat(np.arange(self.indptr.size - 1), np.diff(self.indptr))
         live = self.prob > 0
         return pairs[live], self.succ[live], self.prob[live]
+
+
+class AtomViews:
+    """The views of a stored kernel that the solvers use, whatever its storage: atoms first,
+    by width bucket, as rows, as edges. A base class of :class:`ssprisk.SSP`, which provides
+    ``_atoms`` (a :class:`PaddedAtoms` or :class:`RaggedAtoms`), ``_widths`` (S, A),
+    ``n_states``, ``n_actions``, ``n_successors`` and ``storage``.
+    """
+
+    @property
+    def atoms_first(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(succ, prob)`` as contiguous, read-only arrays of shape (K, S, A).
+
+        The layout of the Bellman operator's gather ``J[succ]`` over all pairs: each atom's
+        values are one contiguous row for the batched risk kernels. Computed once per SSP on
+        padded storage; built on each access when ragged (the operators then use
+        :attr:`atom_buckets`).
+        """
+        return tuple(self._atoms.first()[:2])
+
+    @property
+    def atom_widths(self) -> np.ndarray:
+        """Read-only int32 array of shape (S, A): one past each pair's last positive-probability atom.
+
+        Atoms beyond it have probability 0 and never change a risk value, so the batched
+        kernels evaluate pairs of similar width together on trimmed arrays
+        (:func:`ssprisk.operators.kernel_values`).
+        """
+        return self._widths
+
+    @cached_property
+    def atom_buckets(self) -> tuple[AtomBucket, ...] | None:
+        r"""The pairs grouped by atom width, trimmed, for models with a variable number of successors.
+
+        Pairs whose :attr:`atom_widths` lie in :math:`(2^{j-1}, 2^j]` form one
+        :class:`AtomBucket` with their first :math:`\min(2^j, K)` atoms, so a batched operator
+        over all pairs gathers at most twice the real transitions instead of ``K * S * A``
+        slots (92x the transitions on the csma2_6 benchmark). None on padded storage holding
+        less than :data:`BUCKET_MIN_PADDING` times the slots the widths need (rover grids): the
+        padded (K, S, A) arrays are then the fast path. Computed once per SSP.
+        """
+        widths = self._widths.ravel()
+        K = self.n_successors
+        if widths.size == 0 or (self.storage == "padded" and not worth_bucketing(widths, K)):
+            return None
+        return tuple(AtomBucket(idx, *self._atoms.gather(idx, w)) for w, idx in width_buckets(widths, K))
+
+    def pair_blocks(self):
+        """Yield :class:`AtomBucket` blocks that cover every pair once, atoms first: the
+        :attr:`atom_buckets`, or one block of the whole padded layout when there are none.
+
+        The one loop for graph computations over all pairs (usable actions, the starting
+        policy): their work is then proportional to the transitions on PRISM-like models.
+        """
+        if self.atom_buckets is not None:
+            yield from self.atom_buckets
+            return
+        yield AtomBucket(np.arange(self.n_states * self.n_actions), *self._flat_atoms())
+
+    def _flat_atoms(self) -> list:
+        """``[succT, probT, tcT]`` of the padded storage: :attr:`atoms_first` as views of shape
+        (K, S * A), flat pair index ``s * A + a`` (``tcT`` None without outcome costs)."""
+        K = self.n_successors
+        return [None if a is None else a.reshape(K, -1) for a in self._atoms.first()]
+
+    def pair_atoms(self, pairs: np.ndarray, *, outcome_costs: bool = False) -> list:
+        """The atoms of some pairs, trimmed and grouped by width as :attr:`atom_buckets` groups them.
+
+        Parameters
+        ----------
+        pairs : ndarray of int, shape (n,)
+            Flat pair indices ``s * A + a`` (e.g. a policy's, or the available ones).
+        outcome_costs : bool, optional
+            Also return the outcome costs (None without them).
+
+        Returns
+        -------
+        list of ``(slots, succT, probT, tcT)``
+            ``slots`` (an index array or a slice) selects entries of ``pairs``; ``succT``,
+            ``probT`` (and ``tcT``) have shape (w, len(slots)), atoms first. For every pair in
+            order these are the cached :attr:`atom_buckets`, or views of the padded layout (no
+            copy: 10^6-cell grids). Trailing atoms of probability 0 add exactly 0 to every risk
+            value, so the blocks give the padded layout's values.
+        """
+        K = self.n_successors
+        if np.array_equal(pairs, np.arange(self.n_states * self.n_actions)):  # every pair, in order
+            if self.atom_buckets is None:
+                flat = self._flat_atoms()
+                return [(slice(None), *flat[:2], flat[2] if outcome_costs else None)]
+            return [(b.pairs, b.succT, b.probT, b.tcostT if outcome_costs else None) for b in self.atom_buckets]
+        widths = self._widths.ravel()[pairs]
+        if widths.size == 0 or (self.storage == "padded" and not worth_bucketing(widths, K)):
+            blocks = [(slice(None), *self._atoms.gather(pairs, K))]
+        else:
+            blocks = [(idx, *self._atoms.gather(pairs[idx], w)) for w, idx in width_buckets(widths, K)]
+        return blocks if outcome_costs else [(*b[:3], None) for b in blocks]
+
+    def positive_atoms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every transition of positive probability: ``(pairs, succ, prob)``, flat arrays in pair
+        order (pair ``s * A + a``), the kernel as a list of edges."""
+        return self._atoms.positive()
+
+    @cached_property
+    def reverse_pairs(self) -> tuple[np.ndarray, np.ndarray]:
+        """CSR-style map from a successor state to the pairs ``(s, a)`` that reach it.
+
+        Returns ``(indptr, pairs)``: the flat pair indices ``s * A + a`` with a positive
+        probability of moving to state ``t`` are ``pairs[indptr[t]:indptr[t + 1]]``. Every
+        attractor computation needs it; computed once per SSP.
+        """
+        cols, rows, _ = self.positive_atoms()
+        M = sp.csr_array((np.ones(rows.size, dtype=np.int8), (rows.astype(np.int64), cols)),
+                         shape=(self.n_states, self._widths.size))  # fmt: skip
+        M.sum_duplicates()
+        indptr, pairs = M.indptr.astype(np.int64), M.indices.astype(np.int64)
+        indptr.flags.writeable = pairs.flags.writeable = False
+        return indptr, pairs
+
+    def pair_rows(self, pairs: np.ndarray, width: int | None = None, *, outcome_costs: bool = False) -> list:
+        """``[succ, prob]`` (and the outcome costs, or None) of some pairs' rows, shape (n, width).
+
+        ``pairs`` are flat indices ``s * A + a``; ``width`` defaults to their largest
+        :attr:`atom_widths`, beyond which every slot has probability 0. The slots are the
+        padded layout's, whatever the :attr:`storage`.
+        """
+        pairs = np.asarray(pairs, dtype=np.int64)
+        if width is None:
+            width = int(self._widths.ravel()[pairs].max()) if pairs.size else 1
+        rows = self._atoms.rows(pairs, width)
+        return rows if outcome_costs else rows[:2]

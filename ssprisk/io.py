@@ -85,35 +85,42 @@ def from_storm(model, *, reward: str | None = None, target: str = "goal", start:
         raise InvalidSSPError(f"the model has no label {target!r}; its labels are {sorted(labels)}")
     M = model.transition_matrix
     S = model.nr_states
-    rows = [list(M.get_row(r)) for r in range(M.nr_rows)]
-    counts = np.array([len(r) for r in rows])
-    group = np.array([M.get_row_group_start(s) for s in range(S)] + [M.nr_rows])
-    n_choices = np.diff(group)
-    A, K = int(n_choices.max()), int(counts.max())
+    groups = np.array([M.get_row_group_start(s) for s in range(S)] + [M.nr_rows], dtype=np.int64)
+    cols, vals, counts = [], [], np.zeros(M.nr_rows, dtype=np.int64)
+    for r in range(M.nr_rows):
+        row = M.get_row(r)
+        counts[r] = len(row)
+        for e in row:
+            cols.append(e.column)
+            vals.append(float(e.value))
+    col, val = np.array(cols, dtype=np.int64), np.array(vals, dtype=np.float64)
+    del cols, vals
+    n_choices = np.diff(groups)
     state_of = np.repeat(np.arange(S), n_choices)
-    action_of = np.arange(M.nr_rows) - group[state_of]
-    succ = np.broadcast_to(np.arange(S)[:, None, None], (S, A, K)).copy()
-    prob = np.zeros((S, A, K))
-    r_idx = np.repeat(np.arange(M.nr_rows), counts)
-    slot = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
-    succ[state_of[r_idx], action_of[r_idx], slot] = [e.column for row in rows for e in row]
-    prob[state_of[r_idx], action_of[r_idx], slot] = [float(e.value) for row in rows for e in row]
-    available = np.zeros((S, A), dtype=bool)
-    available[state_of, action_of] = True
     rm = _reward_model(model, reward)
-    cost = np.zeros((S, A))
+    cost = np.zeros(M.nr_rows)
     if rm.has_state_rewards:
-        cost += np.array([float(x) for x in rm.state_rewards])[:, None]
+        cost += np.array([float(x) for x in rm.state_rewards])[state_of]
     if rm.has_state_action_rewards:
-        cost[state_of, action_of] += [float(x) for x in rm.state_action_rewards]
+        cost += [float(x) for x in rm.state_action_rewards]
     goal = np.array(sorted(model.labeling.get_states(target)), dtype=np.int64)
     if goal.size == 0:
         raise InvalidSSPError(f"no state has the label {target!r}")
-    # the total reward stops at the target: make it absorbing and cost-free
-    succ[goal], prob[goal], cost[goal] = goal[:, None, None], 0.0, 0.0
-    prob[goal, :, 0] = 1.0
+    # the total reward stops at the target: each of its choices becomes a free self-loop
+    at_goal = np.zeros(S, dtype=bool)
+    at_goal[goal] = True
+    row_goal = at_goal[state_of]
+    row_of = np.repeat(np.arange(M.nr_rows), counts)
+    keep = ~row_goal[row_of]
+    counts = np.where(row_goal, 1, counts)
+    loops = np.flatnonzero(row_goal)
+    order = np.argsort(np.concatenate([row_of[keep], loops]), kind="stable")
+    col = np.concatenate([col[keep], state_of[loops]])[order]
+    val = np.concatenate([val[keep], np.ones(loops.size)])[order]
+    cost[row_goal] = 0.0
+    indptr = np.concatenate([[0], np.cumsum(counts)])
     s0 = int(model.initial_states[0]) if start is None else int(start)
-    return SSP(succ, prob, cost, goal=goal, start=s0, available=available)
+    return SSP.from_csr(indptr, col, val, cost, goal=goal, start=s0, groups=groups)
 
 
 def from_prism(path, *, constants: str = "", reward: str | None = None, target: str = "goal", exact: bool = False):

@@ -33,6 +33,7 @@ import scipy.sparse as sp
 from .atoms import (
     BUCKET_MIN_PADDING,
     AtomBucket,
+    AtomViews,
     PaddedAtoms,
     RaggedAtoms,
     atom_widths_of,
@@ -45,16 +46,18 @@ from .errors import InvalidSSPError
 from .records import transition_arrays
 from .validation import (
     as_goal_array,
-    as_real_array,
     as_state,
+    canonical_csr,
     canonicalize,
     check_costs,
     check_goals,
+    check_goals_csr,
     check_kernel,
     check_outcome_costs,
-    first_bad,
+    dense_kernel,
     mask_unavailable,
     renormalized,
+    sparse_matrices,
     valid_policy,
 )
 
@@ -64,7 +67,7 @@ __all__ = ["SSP", "AtomBucket", "BUCKET_MIN_PADDING", "RaggedAtoms", "check_ssp"
 STORAGES = ("auto", "padded", "ragged")
 
 
-class SSP:
+class SSP(AtomViews):
     r"""A transient (stochastic-shortest-path) MDP, the paper's Definition 1.
 
     Build it with one of the constructors :meth:`from_dense`, :meth:`from_sparse` or
@@ -138,19 +141,62 @@ class SSP:
         cost = np.ascontiguousarray(cost)
         avail = np.ones((S, A), dtype=bool) if available is None else np.ascontiguousarray(available)
         widths = atom_widths_of(prob)
-        for arr in (succ, prob, cost, goals, is_goal, avail, widths, *(() if tcost is None else (tcost,))):
+        for arr in (succ, prob, *(() if tcost is None else (tcost,))):
             arr.flags.writeable = False
-        self._shape, self._widths, self._cost, self._has_tcost = succ.shape, widths, cost, tcost is not None
-        if storage == "ragged" or (storage == "auto" and worth_bucketing(widths.ravel(), succ.shape[-1])):
-            self._atoms = RaggedAtoms.from_padded(succ, prob, tcost, widths)  # memory ∝ the transitions
+        if _is_ragged(storage, widths, succ.shape[-1]):
+            atoms = RaggedAtoms.from_padded(succ, prob, tcost, widths)  # memory ∝ the transitions
         else:
-            self._atoms = PaddedAtoms(succ, prob, tcost)
-        self._goals, self._is_goal, self._start = goals, is_goal, start
-        self._available = avail
+            atoms = PaddedAtoms(succ, prob, tcost)
+        self._store(atoms, succ.shape, widths, cost, goals, is_goal, start, avail, tcost is not None)
         self.state_labels = _labels(state_labels, S, "state_labels")
         self.action_labels = _labels(action_labels, A, "action_labels")
 
+    def _store(self, atoms, shape, widths, cost, goals, is_goal, start, available, has_tcost: bool) -> None:
+        for arr in (cost, goals, is_goal, available, widths):
+            arr.flags.writeable = False
+        self._atoms, self._shape, self._widths, self._cost, self._has_tcost = atoms, shape, widths, cost, has_tcost
+        self._goals, self._is_goal, self._start, self._available = goals, is_goal, start, available
+
     # ------------------------------------------------------------------ constructors
+    @classmethod
+    def from_csr(cls, indptr, indices, data, cost, goal, start, *, groups, outcome_cost=None, storage="auto") -> SSP:
+        """Build from CSR rows of choices, Storm's and PRISM's explicit layout, without padding.
+
+        Parameters
+        ----------
+        indptr, indices, data : array_like
+            A CSR matrix with one row per choice: row ``r`` puts probability ``data[i]`` on
+            state ``indices[i]`` for ``i`` in ``indptr[r]:indptr[r + 1]``.
+        cost : array_like of shape (n_rows,)
+            The cost of each choice.
+        goal, start
+            As in the plain constructor.
+        groups : array_like of int, shape (n_states + 1,)
+            State ``s`` has the rows ``groups[s]:groups[s + 1]`` as its actions 0, 1, ...;
+            states with fewer rows than the most lack the other actions (:attr:`available`).
+        outcome_cost : array_like of shape (len(indices),), optional
+            Per-transition costs on top of the choice's cost.
+        storage : {"auto", "padded", "ragged"}, optional
+            As in the plain constructor; a ragged model never exists padded.
+        """
+        if storage not in STORAGES:
+            raise ValueError(f"storage must be one of {STORAGES}, got {storage!r}")
+        k = canonical_csr(indptr, indices, data, cost, groups, outcome_cost)
+        S, A, K = k["shape"]
+        goals = as_goal_array(goal, S)
+        is_goal = np.zeros(S, dtype=bool)
+        is_goal[goals] = True
+        check_goals_csr(k, goals, is_goal)
+        widths = np.diff(k["indptr"]).astype(np.int32).reshape(S, A)
+        atoms = RaggedAtoms.of(k["indptr"], k["succ"], k["prob"], k["tcost"], A, K)
+        if not _is_ragged(storage, widths, K):
+            atoms = PaddedAtoms(*atoms.padded())
+        self = cls.__new__(cls)
+        start = as_state(start, S, "start state")
+        self._store(atoms, k["shape"], widths, k["cost"], goals, is_goal, start, k["available"], k["tcost"] is not None)
+        self.state_labels = self.action_labels = None
+        return self
+
     @classmethod
     def from_successors(cls, succ, prob, cost, goal, start, *, available=None, outcome_cost=None) -> SSP:
         """Build from padded successor lists of shape (S, A, K): the plain constructor."""
@@ -205,18 +251,7 @@ class SSP:
         goal : int or sequence of int
         start : int
         """
-        P = as_real_array(P, "P")
-        if P.ndim != 3 or P.shape[1] != P.shape[2]:
-            raise InvalidSSPError(f"P must have shape (n_actions, n_states, n_states), got {P.shape}")
-        if 0 in P.shape:
-            raise InvalidSSPError(f"an SSP needs at least one state and one action, got P of shape {P.shape}")
-        P = renormalized(P.astype(np.float64), P.dtype)
-        Pt = np.transpose(P, (1, 0, 2))  # (S, A, S)
-        bad = ~np.isfinite(Pt)
-        if bad.any():
-            s, a, _ = first_bad(bad)
-            raise InvalidSSPError(f"transition probabilities of state {s}, action {a} contain NaN or inf")
-        return cls(*padded_from_dense(Pt), cost, goal, start)
+        return cls(*padded_from_dense(dense_kernel(P)), cost, goal, start)
 
     @classmethod
     def from_sparse(cls, P: Sequence, cost, goal, start, *, available=None) -> SSP:
@@ -232,25 +267,7 @@ class SSP:
             Which actions each state has. Default: the pairs whose row has an entry (an
             empty row of ``P[a]`` means that state has no action ``a``).
         """
-        if sp.issparse(P):
-            P = [P]
-        try:
-            mats = [sp.csr_array(M) for M in P]
-        except (TypeError, ValueError) as exc:
-            raise InvalidSSPError(f"P must be a sequence of (n_states, n_states) sparse matrices ({exc})") from None
-        if not mats:
-            raise InvalidSSPError("P must contain one matrix per action; got none")
-        S = mats[0].shape[0]
-        if S == 0:
-            raise InvalidSSPError("an SSP needs at least one state, got matrices of shape (0, 0)")
-        for a, M in enumerate(mats):
-            if np.iscomplexobj(M.data):
-                raise InvalidSSPError(f"P[{a}] must be real; got a complex matrix")
-        for a, M in enumerate(mats):
-            if M.shape != (S, S):
-                raise InvalidSSPError(f"P[{a}] has shape {M.shape}, expected ({S}, {S})")
-            M.sum_duplicates()
-            M.sort_indices()
+        mats = sparse_matrices(P)
         succ, prob = padded_from_sparse(mats)
         if available is None:
             has = np.stack([np.diff(M.indptr) > 0 for M in mats], axis=1)
@@ -381,115 +398,6 @@ class SSP:
         return float(step[self._available].max())
 
     # ------------------------------------------------------------------ derived data
-    @property
-    def atoms_first(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(succ, prob)`` as contiguous, read-only arrays of shape (K, S, A).
-
-        The layout of the Bellman operator's gather ``J[succ]`` over all pairs: each atom's
-        values are one contiguous row for the batched risk kernels. Computed once per SSP on
-        padded storage; built on each access when ragged (the operators then use
-        :attr:`atom_buckets`).
-        """
-        return tuple(self._atoms.first()[:2])
-
-    @property
-    def atom_widths(self) -> np.ndarray:
-        """Read-only int32 array of shape (S, A): one past each pair's last positive-probability atom.
-
-        Atoms beyond it have probability 0 and never change a risk value, so the batched
-        kernels evaluate pairs of similar width together on trimmed arrays
-        (:func:`ssprisk.operators.kernel_values`).
-        """
-        return self._widths
-
-    @cached_property
-    def atom_buckets(self) -> tuple[AtomBucket, ...] | None:
-        r"""The pairs grouped by atom width, trimmed, for models with a variable number of successors.
-
-        Pairs whose :attr:`atom_widths` lie in :math:`(2^{j-1}, 2^j]` form one
-        :class:`AtomBucket` with their first :math:`\min(2^j, K)` atoms, so a batched operator
-        over all pairs gathers at most twice the real transitions instead of ``K * S * A``
-        slots (92x the transitions on the csma2_6 benchmark). None on padded storage holding
-        less than :data:`BUCKET_MIN_PADDING` times the slots the widths need (rover grids): the
-        padded (K, S, A) arrays are then the fast path. Computed once per SSP.
-        """
-        widths = self._widths.ravel()
-        K = self.n_successors
-        if widths.size == 0 or (self.storage == "padded" and not worth_bucketing(widths, K)):
-            return None
-        return tuple(AtomBucket(idx, *self._atoms.gather(idx, w)) for w, idx in width_buckets(widths, K))
-
-    def pair_blocks(self):
-        """Yield :class:`AtomBucket` blocks that cover every pair once, atoms first: the
-        :attr:`atom_buckets`, or one block of the whole padded layout when there are none.
-
-        The one loop for graph computations over all pairs (usable actions, the starting
-        policy): their work is then proportional to the transitions on PRISM-like models.
-        """
-        if self.atom_buckets is not None:
-            yield from self.atom_buckets
-            return
-        yield AtomBucket(np.arange(self.n_states * self.n_actions), *self._flat_atoms())
-
-    def _flat_atoms(self) -> list:
-        """``[succT, probT, tcT]`` of the padded storage: :attr:`atoms_first` as views of shape
-        (K, S * A), flat pair index ``s * A + a`` (``tcT`` None without outcome costs)."""
-        K = self.n_successors
-        return [None if a is None else a.reshape(K, -1) for a in self._atoms.first()]
-
-    def pair_atoms(self, pairs: np.ndarray, *, outcome_costs: bool = False) -> list:
-        """The atoms of some pairs, trimmed and grouped by width as :attr:`atom_buckets` groups them.
-
-        Parameters
-        ----------
-        pairs : ndarray of int, shape (n,)
-            Flat pair indices ``s * A + a`` (e.g. a policy's, or the available ones).
-        outcome_costs : bool, optional
-            Also return the outcome costs (None without them).
-
-        Returns
-        -------
-        list of ``(slots, succT, probT, tcT)``
-            ``slots`` (an index array or a slice) selects entries of ``pairs``; ``succT``,
-            ``probT`` (and ``tcT``) have shape (w, len(slots)), atoms first. For every pair in
-            order these are the cached :attr:`atom_buckets`, or views of the padded layout (no
-            copy: 10^6-cell grids). Trailing atoms of probability 0 add exactly 0 to every risk
-            value, so the blocks give the padded layout's values.
-        """
-        K = self.n_successors
-        if np.array_equal(pairs, np.arange(self.n_states * self.n_actions)):  # every pair, in order
-            if self.atom_buckets is None:
-                flat = self._flat_atoms()
-                return [(slice(None), *flat[:2], flat[2] if outcome_costs else None)]
-            return [(b.pairs, b.succT, b.probT, b.tcostT if outcome_costs else None) for b in self.atom_buckets]
-        widths = self._widths.ravel()[pairs]
-        if widths.size == 0 or (self.storage == "padded" and not worth_bucketing(widths, K)):
-            blocks = [(slice(None), *self._atoms.gather(pairs, K))]
-        else:
-            blocks = [(idx, *self._atoms.gather(pairs[idx], w)) for w, idx in width_buckets(widths, K)]
-        return blocks if outcome_costs else [(*b[:3], None) for b in blocks]
-
-    def positive_atoms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Every transition of positive probability: ``(pairs, succ, prob)``, flat arrays in pair
-        order (pair ``s * A + a``), the kernel as a list of edges."""
-        return self._atoms.positive()
-
-    @cached_property
-    def reverse_pairs(self) -> tuple[np.ndarray, np.ndarray]:
-        """CSR-style map from a successor state to the pairs ``(s, a)`` that reach it.
-
-        Returns ``(indptr, pairs)``: the flat pair indices ``s * A + a`` with a positive
-        probability of moving to state ``t`` are ``pairs[indptr[t]:indptr[t + 1]]``. Every
-        attractor computation needs it; computed once per SSP.
-        """
-        cols, rows, _ = self.positive_atoms()
-        M = sp.csr_array((np.ones(rows.size, dtype=np.int8), (rows.astype(np.int64), cols)),
-                         shape=(self.n_states, self._widths.size))  # fmt: skip
-        M.sum_duplicates()
-        indptr, pairs = M.indptr.astype(np.int64), M.indices.astype(np.int64)
-        indptr.flags.writeable = pairs.flags.writeable = False
-        return indptr, pairs
-
     # ------------------------------------------------------------------ conversions
     def to_dense(self) -> tuple[np.ndarray, np.ndarray]:
         """Return ``(P, cost)`` with ``P`` of shape (A, S, S) and ``cost`` of shape (S, A)."""
@@ -523,19 +431,6 @@ class SSP:
         """
         pairs = np.arange(self.n_states) * self.n_actions + self.check_policy(policy)
         return tuple(self.pair_rows(pairs, None if trim else self.n_successors))
-
-    def pair_rows(self, pairs: np.ndarray, width: int | None = None, *, outcome_costs: bool = False) -> list:
-        """``[succ, prob]`` (and the outcome costs, or None) of some pairs' rows, shape (n, width).
-
-        ``pairs`` are flat indices ``s * A + a``; ``width`` defaults to their largest
-        :attr:`atom_widths`, beyond which every slot has probability 0. The slots are the
-        padded layout's, whatever the :attr:`storage`.
-        """
-        pairs = np.asarray(pairs, dtype=np.int64)
-        if width is None:
-            width = int(self._widths.ravel()[pairs].max()) if pairs.size else 1
-        rows = self._atoms.rows(pairs, width)
-        return rows if outcome_costs else rows[:2]
 
     def policy_width(self, policy) -> int:
         """The number of successor slots a policy's rows need: its largest :attr:`atom_widths`."""
@@ -579,6 +474,10 @@ class SSP:
             f"SSP(n_states={self.n_states}, n_actions={self.n_actions}, K={self.n_successors}, "
             f"goal={g}, start={self.start}, max_cost={self.max_cost:g})"
         )
+
+
+def _is_ragged(storage: str, widths: np.ndarray, K: int) -> bool:
+    return storage == "ragged" or (storage == "auto" and worth_bucketing(widths.ravel(), K))
 
 
 def check_ssp(ssp, name: str = "ssp") -> SSP:

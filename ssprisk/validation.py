@@ -7,6 +7,7 @@ Used by :class:`ssprisk.SSP` and its constructors; each function raises
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 
 from .errors import InvalidSSPError
 
@@ -24,6 +25,10 @@ __all__ = [
     "check_costs",
     "check_outcome_costs",
     "valid_policy",
+    "canonical_csr",
+    "dense_kernel",
+    "sparse_matrices",
+    "check_goals_csr",
     "check_goals",
 ]
 
@@ -291,3 +296,214 @@ def valid_policy(policy, available: np.ndarray) -> np.ndarray:
         s = int(bad[0])
         raise ValueError(f"policy[{s}] = {int(pol[s])} is not available in state {s}")
     return pol.astype(np.intp, copy=False)
+
+
+def _int_array(x, name: str) -> np.ndarray:
+    a = as_real_array(x, name)
+    if a.ndim != 1:
+        raise InvalidSSPError(f"{name} must be one-dimensional, got shape {a.shape}")
+    if not np.issubdtype(a.dtype, np.integer):
+        if not np.all(a == np.round(a)):
+            raise InvalidSSPError(f"{name} must contain integers")
+        a = a.astype(np.int64)
+    return a.astype(np.int64, copy=False)
+
+
+def _row_pointers(ptr, n: int, name: str, what: str) -> np.ndarray:
+    """Validated CSR-style pointers: start at 0, end at ``n``, non-decreasing."""
+    ptr = _int_array(ptr, name)
+    if ptr.size < 2 or ptr[0] != 0 or ptr[-1] != n or np.any(np.diff(ptr) < 0):
+        raise InvalidSSPError(f"{name} must rise from 0 to {n} ({what}); got {ptr[:3].tolist()}...{ptr[-2:].tolist()}")
+    return ptr
+
+
+def canonical_csr(indptr, indices, data, cost, groups, outcome_cost=None):
+    r"""A kernel given as CSR rows of choices, validated and canonical, without padding.
+
+    Row ``r`` of the CSR arrays ``(indptr, indices, data)`` is the distribution of one choice;
+    state ``s`` owns the rows ``groups[s]:groups[s + 1]`` as its actions ``0, 1, ...`` (Storm's
+    and PRISM's explicit layout). ``cost`` has one entry per row, ``outcome_cost`` (optional)
+    one per entry. Every error names the state and action. Duplicate outcomes are merged,
+    zero probabilities dropped and each pair's successors sorted, as :func:`canonicalize`
+    does for the padded layout; a state's missing actions (fewer rows than the most) get the
+    placeholder of :func:`mask_unavailable`.
+
+    Returns
+    -------
+    dict with ``indptr`` (S * A + 1,), ``succ``, ``prob``, ``tcost`` (or None) per pair
+    ``s * A + a``; ``cost`` and ``available`` of shape (S, A); ``shape`` ``(S, A, K)``.
+    """
+    groups = _int_array(groups, "groups")
+    n_rows = int(groups[-1]) if groups.size else 0
+    groups = _row_pointers(groups, n_rows, "groups", "the first row of each state")
+    S = groups.size - 1
+    per_state = np.diff(groups)
+    if np.any(per_state == 0):
+        raise InvalidSSPError(f"state {int(np.argmax(per_state == 0))} has no choice; every state needs at least one")
+    indices = _int_array(indices, "indices")
+    data = as_real_array(data, "data")
+    if data.shape != indices.shape:
+        raise InvalidSSPError(f"data has shape {data.shape} but indices has shape {indices.shape}; they must match")
+    indptr = _row_pointers(indptr, indices.size, "indptr", "the first entry of each row")
+    if indptr.size != n_rows + 1:
+        raise InvalidSSPError(f"indptr has {indptr.size - 1} rows but groups {n_rows}")
+    A = int(per_state.max())
+    row_state = np.repeat(np.arange(S), per_state)
+    row_action = np.arange(n_rows) - groups[row_state]
+    row = np.repeat(np.arange(n_rows), np.diff(indptr))
+
+    def where(i) -> str:
+        return f"state {int(row_state[row[i]])}, action {int(row_action[row[i]])}"
+
+    src = data.dtype
+    prob = data.astype(np.float64)
+    _check_entries(indices, prob, S, where)
+    sums = np.bincount(row, weights=prob, minlength=n_rows)
+    tol = row_tol(src, int(np.diff(indptr).max(initial=1)))
+    if tol > ROW_SUM_TOL:  # given in a lower precision: rescale the rows that sum to 1 within it
+        ok = (np.abs(sums - 1.0) <= tol) & (sums > 0)
+        prob = np.where(ok[row], prob / np.where(ok, sums, 1.0)[row], prob)
+        sums = np.bincount(row, weights=prob, minlength=n_rows)
+    bad = np.flatnonzero(np.abs(sums - 1.0) > ROW_SUM_TOL)
+    if bad.size:
+        r = bad[0]
+        raise InvalidSSPError(
+            f"transition row of state {int(row_state[r])}, action {int(row_action[r])} sums to {sums[r]:.12g}; "
+            f"it must sum to 1 (within {tol:g} for {src} probabilities)"
+        )
+    cost = as_real_array(cost, "cost").astype(np.float64)
+    if cost.shape != (n_rows,):
+        raise InvalidSSPError(f"cost has shape {cost.shape}, expected one cost per row ({n_rows},)")
+    bad = np.flatnonzero(~np.isfinite(cost) | (cost < 0))
+    if bad.size:
+        r = bad[0]
+        raise InvalidSSPError(
+            f"cost c({int(row_state[r])}, {int(row_action[r])}) is {cost[r]:g}; it must be finite and >= 0"
+        )
+    tc = None
+    if outcome_cost is not None:
+        tc = as_real_array(outcome_cost, "outcome_cost").astype(np.float64)
+        if tc.shape != indices.shape:
+            raise InvalidSSPError(f"outcome_cost has shape {tc.shape}, expected one per entry {indices.shape}")
+        bad = np.flatnonzero(~np.isfinite(tc) | (tc < 0))
+        if bad.size:
+            raise InvalidSSPError(f"outcome cost of {where(bad[0])} is {tc[bad[0]]:g}; it must be finite and >= 0")
+        tc = tc if tc.any() else None
+    pair = row_state[row] * A + row_action[row]
+    return _merged(pair, indices, prob, tc, row_state * A + row_action, cost, S, A)
+
+
+def _check_entries(indices: np.ndarray, prob: np.ndarray, S: int, where) -> None:
+    """Successors in range, probabilities finite and non-negative; ``where(i)`` names entry i's pair."""
+    bad = np.flatnonzero((indices < 0) | (indices >= S))
+    if bad.size:
+        raise InvalidSSPError(f"successor index {int(indices[bad[0]])} of {where(bad[0])} is out of range [0, {S})")
+    bad = np.flatnonzero(~np.isfinite(prob))
+    if bad.size:
+        raise InvalidSSPError(f"transition probabilities of {where(bad[0])} contain NaN or inf")
+    bad = np.flatnonzero(prob < 0)
+    if bad.size:
+        i = bad[0]
+        raise InvalidSSPError(f"transition probability T({int(indices[i])} | {where(i)}) = {prob[i]:g} is negative")
+
+
+def _merged(pair, succ, prob, tc, row_pair, row_cost, S: int, A: int) -> dict:
+    """Sort the entries by (pair, successor, outcome cost), merge equal outcomes, drop zeros, and
+    add a placeholder self-loop for every pair without a row."""
+    keep = prob > 0
+    pair, succ, prob = pair[keep], succ[keep], prob[keep]
+    tc = None if tc is None else tc[keep]
+    keys = (succ, pair) if tc is None else (tc, succ, pair)
+    order = np.lexsort(keys)
+    pair, succ, prob = pair[order], succ[order], prob[order]
+    tc = None if tc is None else tc[order]
+    new = np.ones(pair.size, dtype=bool)
+    new[1:] = (pair[1:] != pair[:-1]) | (succ[1:] != succ[:-1])
+    if tc is not None:
+        new[1:] |= tc[1:] != tc[:-1]
+    first = np.flatnonzero(new)
+    prob = np.add.reduceat(prob, first) if first.size else prob
+    pair, succ = pair[first], succ[first]
+    tc = None if tc is None else tc[first]
+    available = np.zeros(S * A, dtype=bool)
+    available[row_pair] = True
+    cost = np.zeros(S * A)
+    cost[row_pair] = row_cost
+    missing = np.flatnonzero(~available)  # placeholders: a self-loop of cost 0
+    if missing.size:
+        order = np.argsort(np.concatenate([pair, missing]), kind="stable")
+        pair = np.concatenate([pair, missing])[order]
+        succ = np.concatenate([succ, missing // A])[order]
+        prob = np.concatenate([prob, np.ones(missing.size)])[order]
+        tc = None if tc is None else np.concatenate([tc, np.zeros(missing.size)])[order]
+    widths = np.bincount(pair, minlength=S * A)
+    indptr = np.zeros(S * A + 1, dtype=np.int64)
+    np.cumsum(widths, out=indptr[1:])
+    idx_dtype = np.int32 if S < 2**31 - 1 else np.int64
+    return {"indptr": indptr, "succ": succ.astype(idx_dtype), "prob": prob, "tcost": tc,
+            "cost": cost.reshape(S, A), "available": available.reshape(S, A),
+            "shape": (S, A, int(widths.max()))}  # fmt: skip
+
+
+def check_goals_csr(kernel: dict, goals: np.ndarray, is_goal: np.ndarray) -> None:
+    """:func:`check_goals` for a :func:`canonical_csr` kernel (the same errors)."""
+    A = kernel["shape"][1]
+    indptr, succ, prob, tc = kernel["indptr"], kernel["succ"], kernel["prob"], kernel["tcost"]
+    pairs = (goals[:, None] * A + np.arange(A)).ravel()
+    lo, n = indptr[pairs], indptr[pairs + 1] - indptr[pairs]
+    entry_pair = np.repeat(np.arange(pairs.size), n)
+    at = np.repeat(lo, n) + np.arange(entry_pair.size) - np.repeat(np.cumsum(n) - n, n)
+    mass = np.bincount(entry_pair, weights=prob[at] * is_goal[succ[at]], minlength=pairs.size)
+    step = kernel["cost"].ravel()[pairs]
+    if tc is not None:
+        step = step + np.bincount(entry_pair, weights=tc[at], minlength=pairs.size)
+    bad = np.flatnonzero(np.abs(mass - 1.0) > ROW_SUM_TOL)
+    if bad.size:
+        g, a, m = int(pairs[bad[0]] // A), int(pairs[bad[0]] % A), mass[bad[0]]
+        raise InvalidSSPError(
+            f"goal state {g} is not absorbing: under action {a} it leaves the goal set with probability {1 - m:.6g}"
+        )
+    bad = np.flatnonzero(step != 0)
+    if bad.size:
+        g, a = int(pairs[bad[0]] // A), int(pairs[bad[0]] % A)
+        raise InvalidSSPError(f"goal state {g} is not cost-free: c({g}, {a}) = {step[bad[0]]:g}")
+
+
+def dense_kernel(P) -> np.ndarray:
+    """A dense kernel ``P[a, s, s']`` (pymdptoolbox's layout) checked, in float64, as ``Pt[s, a, s']``."""
+    P = as_real_array(P, "P")
+    if P.ndim != 3 or P.shape[1] != P.shape[2]:
+        raise InvalidSSPError(f"P must have shape (n_actions, n_states, n_states), got {P.shape}")
+    if 0 in P.shape:
+        raise InvalidSSPError(f"an SSP needs at least one state and one action, got P of shape {P.shape}")
+    P = renormalized(P.astype(np.float64), P.dtype)
+    Pt = np.transpose(P, (1, 0, 2))  # (S, A, S)
+    bad = ~np.isfinite(Pt)
+    if bad.any():
+        s, a, _ = first_bad(bad)
+        raise InvalidSSPError(f"transition probabilities of state {s}, action {a} contain NaN or inf")
+    return Pt
+
+
+def sparse_matrices(P) -> list:
+    """One real (S, S) CSR matrix per action, duplicates summed and indices sorted, or a clear error."""
+    if sp.issparse(P):
+        P = [P]
+    try:
+        mats = [sp.csr_array(M) for M in P]
+    except (TypeError, ValueError) as exc:
+        raise InvalidSSPError(f"P must be a sequence of (n_states, n_states) sparse matrices ({exc})") from None
+    if not mats:
+        raise InvalidSSPError("P must contain one matrix per action; got none")
+    S = mats[0].shape[0]
+    if S == 0:
+        raise InvalidSSPError("an SSP needs at least one state, got matrices of shape (0, 0)")
+    for a, M in enumerate(mats):
+        if np.iscomplexobj(M.data):
+            raise InvalidSSPError(f"P[{a}] must be real; got a complex matrix")
+    for a, M in enumerate(mats):
+        if M.shape != (S, S):
+            raise InvalidSSPError(f"P[{a}] has shape {M.shape}, expected ({S}, {S})")
+        M.sum_duplicates()
+        M.sort_indices()
+    return mats

@@ -242,3 +242,76 @@ def test_the_policy_blocks_give_the_padded_solve_on_a_csma_like_kernel(risk):
         assert a.policy[0] == b.policy[0] == 0
         np.testing.assert_allclose(b.J, a.J, rtol=1e-10)
         same(a.policy, b.policy)
+
+
+def as_csr_rows(model: dict, rng, shuffle=True):
+    """The padded arrays of ``random_model`` as CSR rows of choices (the available actions of
+    each state in order), with the entries of each row shuffled and some duplicated or zero."""
+    S, A, _ = model["succ"].shape
+    av = np.ones((S, A), bool) if model["available"] is None else model["available"]
+    tc = model["outcome_cost"]
+    indptr, indices, data, cost, out, groups = [0], [], [], [], [], [0]
+    for s in range(S):
+        for a in np.flatnonzero(av[s]):
+            k = np.flatnonzero(model["prob"][s, a] > 0)
+            k = np.concatenate([k, k[:1]]) if len(k) and rng.random() < 0.3 else k  # a duplicate entry...
+            p = model["prob"][s, a, k].copy()
+            if len(k) > 1 and k[-1] == k[0]:
+                p[0] /= 2  # ...that splits its probability
+                p[-1] = p[0]
+            order = rng.permutation(len(k)) if shuffle else np.arange(len(k))
+            indices += model["succ"][s, a, k][order].tolist()
+            data += p[order].tolist()
+            out += ([0.0] * len(k)) if tc is None else tc[s, a, k][order].tolist()
+            indptr.append(len(indices))
+            cost.append(model["cost"][s, a])
+        groups.append(len(cost))
+    return dict(indptr=indptr, indices=indices, data=data, cost=cost, groups=groups,
+                outcome_cost=None if tc is None else out)  # fmt: skip
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 10**6), st.booleans(), st.sampled_from(["padded", "ragged"]))
+def test_from_csr_builds_the_ssp_of_the_padded_constructor(seed, outcome, storage):
+    """The CSR constructor validates and canonicalizes on its own (sorting, merging duplicates,
+    placeholders for missing actions); its SSP is the padded constructor's, view for view.
+    Missing actions come from states with fewer rows, so the model's mask keeps action 0
+    and drops others only at the end (actions are numbered by row within a state)."""
+    rng = np.random.default_rng(seed)
+    model = random_model(seed, outcome=outcome)
+    S, A, _ = model["succ"].shape
+    few = rng.integers(1, A + 1, size=S)  # state s keeps its first few[s] actions
+    few[model["goal"]] = A
+    model["available"] = np.arange(A)[None, :] < few[:, None]
+    ref = SSP(**model, storage="padded")
+    csr = SSP.from_csr(**as_csr_rows(model, rng), goal=model["goal"], start=0, storage=storage)
+    assert csr.storage == storage
+    for name in ("succ", "outcome_cost", "atom_widths", "cost", "available", "goals", "max_cost"):
+        same(getattr(ref, name), getattr(csr, name))
+    # merged duplicates are summed in the order of their entries, which the shuffle changed
+    np.testing.assert_allclose(csr.prob, ref.prob, rtol=1e-15, atol=0)
+    np.testing.assert_allclose(ssprisk.solve(csr, "cvar:0.5", on_failure="return").J,
+                               ssprisk.solve(ref, "cvar:0.5", on_failure="return").J, rtol=1e-12)  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (dict(indices=[1, 5, 1, 1]), r"successor index 5 of state 0, action 0 is out of range \[0, 2\)"),
+        (dict(data=[0.5, np.nan, 1.0, 1.0]), "transition probabilities of state 0, action 0 contain NaN"),
+        (dict(data=[1.5, -0.5, 1.0, 1.0]), r"T\(1 \| state 0, action 0\) = -0.5 is negative"),
+        (dict(data=[0.5, 0.4, 1.0, 1.0]), "transition row of state 0, action 0 sums to 0.9"),
+        (dict(cost=[1.0, -2.0, 0.0]), r"cost c\(0, 1\) is -2; it must be finite"),
+        (dict(groups=[0, 3, 3]), "state 1 has no choice"),
+        (dict(indptr=[0, 2, 1, 4]), "indptr must rise from 0 to 4"),
+        (dict(outcome_cost=[0, 0, 0, np.inf]), "outcome cost of state 1, action 0 is inf"),
+        (dict(indices=[0, 1, 1, 0]), "goal state 1 is not absorbing: under action 0"),
+        (dict(cost=[1.0, 1.0, 2.0]), r"goal state 1 is not cost-free: c\(1, 0\) = 2"),
+    ],
+)
+def test_from_csr_names_the_state_and_action_of_bad_input(change, message):
+    good = dict(indptr=[0, 2, 3, 4], indices=[0, 1, 1, 1], data=[0.5, 0.5, 1.0, 1.0], cost=[1.0, 2.0, 0.0],
+                groups=[0, 2, 3], goal=1, start=0)  # fmt: skip
+    SSP.from_csr(**good)
+    with pytest.raises(ssprisk.InvalidSSPError, match=message):
+        SSP.from_csr(**{**good, **change})
