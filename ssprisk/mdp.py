@@ -178,6 +178,16 @@ class SSP(AtomViews):
             Per-transition costs on top of the choice's cost.
         storage : {"auto", "padded", "ragged"}, optional
             As in the plain constructor; a ragged model never exists padded.
+
+        Examples
+        --------
+        State 0 has two choices (rows 0 and 1), the goal 1 one (row 2):
+
+        >>> import ssprisk
+        >>> ssp = ssprisk.SSP.from_csr([0, 2, 3, 4], [0, 1, 1, 1], [0.5, 0.5, 1.0, 1.0], [1.0, 3.0, 0.0],
+        ...                            goal=1, start=0, groups=[0, 2, 3])
+        >>> ssp.available.tolist(), ssprisk.solve(ssp, "e").value_at()
+        ([[True, True], [True, False]], 2.0)
         """
         if storage not in STORAGES:
             raise ValueError(f"storage must be one of {STORAGES}, got {storage!r}")
