@@ -1,10 +1,13 @@
-"""The atom layout of a padded kernel: pairs grouped by how many successor slots they use.
+"""The kernel's storage, and the atom layout: pairs grouped by how many successor slots they use.
 
-PRISM models store every state-action pair padded to the largest number of successors ``K``
-(one csma choice has 64, most have one or two). Trailing slots of probability 0 never change a
-risk value, so pairs of similar *atom width* are evaluated together on trimmed arrays
-(:attr:`ssprisk.SSP.atom_buckets`, :meth:`ssprisk.SSP.pair_atoms`): the work is then
-proportional to the transitions.
+Two storages with the same methods: :class:`PaddedAtoms`, arrays of shape (S, A, K) padded
+to the largest number of successors ``K`` (the fast path for grid worlds, where nearly every
+pair has about ``K``), and :class:`RaggedAtoms`, CSR-style rows per pair (PRISM models: one
+csma choice has 64 successors, most have one or two; memory proportional to the
+transitions). Trailing slots of probability 0 never change a risk value, so pairs of similar
+*atom width* are evaluated together on trimmed arrays (:attr:`ssprisk.SSP.atom_buckets`,
+:meth:`ssprisk.SSP.pair_atoms`, :class:`AtomViews`): the work is then proportional to the
+transitions too.
 """
 
 from __future__ import annotations
@@ -301,7 +304,7 @@ class AtomViews:
         """
         widths = self._widths.ravel()
         K = self.n_successors
-        if widths.size == 0 or (self.storage == "padded" and not worth_bucketing(widths, K)):
+        if self.storage == "padded" and not worth_bucketing(widths, K):
             return None
         return tuple(AtomBucket(idx, *self._atoms.gather(idx, w)) for w, idx in width_buckets(widths, K))
 

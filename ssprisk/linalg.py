@@ -329,9 +329,10 @@ def scc_order(A) -> np.ndarray | None:
     is an edge :math:`i \to j`), dependencies first: scipy labels the components in the
     order its depth-first search completes them, which is a reverse topological order of
     their condensation, so sorting by label puts every :math:`j` that row :math:`i` depends on
-    before :math:`i` or in its block. None when the components are too large for that to pay:
-    when :math:`\sum_C |C|^2` (a bound on the fill of LU in this order inside the blocks)
-    exceeds the number of entries of ``A``, e.g. on grid worlds, one component.
+    before :math:`i` or in its block (checked; None if a scipy ever labels otherwise). LU in
+    this order fills in only within the columns of a block that a row already touches. None
+    when the components are too large for that to pay: when :math:`\sum_C |C|^2` exceeds the
+    number of entries of ``A``, e.g. on grid worlds, one component.
 
     >>> A = sp.csr_array(np.array([[1.0, -0.5, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 1.0]]))
     >>> scc_order(A).tolist()  # state 1 first: 0 and 2 depend on it
@@ -340,6 +341,10 @@ def scc_order(A) -> np.ndarray | None:
     _, lab = csgraph.connected_components(A, directed=True, connection="strong")
     sizes = np.bincount(lab)
     if float(np.square(sizes, dtype=np.float64).sum()) > A.nnz:
+        return None
+    A = sp.csr_array(A)
+    rows = np.repeat(np.arange(A.shape[0]), np.diff(A.indptr))
+    if np.any(lab[A.indices] > lab[rows]):  # an entry above the diagonal blocks
         return None
     return np.argsort(lab, kind="stable")
 

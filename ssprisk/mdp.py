@@ -81,10 +81,6 @@ class SSP(AtomViews):
         Successor states of each state-action pair (padded).
     prob : array_like of float, shape (n_states, n_actions, K)
         Their probabilities :math:`T(s' \mid s, a)`; padding slots have probability 0.
-    storage : {"auto", "padded", "ragged"}, optional
-        How the canonical kernel is kept (:attr:`storage`). ``"auto"`` (default) stores it
-        ragged, in memory proportional to the transitions, when the padded layout would hold
-        at least :data:`BUCKET_MIN_PADDING` times as many slots (PRISM models), else padded.
     cost : array_like of float, shape (n_states, n_actions) or (n_states,)
         Immediate costs :math:`c(s, a) \ge 0`; a 1-D array gives state costs, the same for
         every action.
@@ -99,11 +95,16 @@ class SSP(AtomViews):
         Costs that depend on the successor: moving to ``succ[s, a, k]`` costs ``cost[s, a] +
         outcome_cost[s, a, k]`` (per-transition costs :math:`c(s, a, s')`, e.g. a crash that
         ends the run with a penalty). Default: none.
+    storage : {"auto", "padded", "ragged"}, optional
+        How the canonical kernel is kept (:attr:`storage`). ``"auto"`` (default) stores it
+        ragged, in memory proportional to the transitions, when the padded layout would hold
+        at least :data:`BUCKET_MIN_PADDING` times as many slots (PRISM models), else padded.
 
     Attributes
     ----------
     succ, prob : ndarray of shape (n_states, n_actions, K)
-        The canonical padded kernel (read-only).
+        The canonical padded kernel (read-only; built on each access when stored ragged, where
+        :meth:`pair_rows`, :meth:`pair_atoms` and :meth:`positive_atoms` read it unpadded).
     cost : ndarray of shape (n_states, n_actions)
         Immediate costs (read-only).
 
@@ -201,11 +202,11 @@ class SSP(AtomViews):
         atoms = RaggedAtoms.of(k["indptr"], k["succ"], k["prob"], k["tcost"], A, K)
         if not _is_ragged(storage, widths, K):
             atoms = PaddedAtoms(*atoms.padded())
-        self = cls.__new__(cls)
+        ssp = cls.__new__(cls)
         start = as_state(start, S, "start state")
-        self._store(atoms, k["shape"], widths, k["cost"], goals, is_goal, start, k["available"], k["tcost"] is not None)
-        self.state_labels = self.action_labels = None
-        return self
+        ssp._store(atoms, k["shape"], widths, k["cost"], goals, is_goal, start, k["available"], k["tcost"] is not None)
+        ssp.state_labels = ssp.action_labels = None
+        return ssp
 
     @classmethod
     def from_successors(cls, succ, prob, cost, goal, start, *, available=None, outcome_cost=None) -> SSP:
