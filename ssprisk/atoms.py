@@ -153,10 +153,12 @@ class PaddedAtoms:
         K = self.succ.shape[-1]
         return [None if a is None else a.reshape(-1, K)[pairs, :w] for a in self.padded()]
 
-    def positive(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(pairs, succ, prob)`` of every slot of positive probability, in pair order."""
-        pos = self.prob > 0
-        return np.nonzero(pos.reshape(-1, pos.shape[-1]))[0], self.succ[pos], self.prob[pos]
+    def positive(self, probabilities: bool = True) -> tuple:
+        """``(pairs, succ, prob)`` of every slot of positive probability, in pair order (``prob``
+        None without ``probabilities``)."""
+        flat = np.flatnonzero(self.prob > 0)  # one index array (np.nonzero would make two)
+        succ, prob = self.succ.ravel()[flat], self.prob.ravel()[flat] if probabilities else None
+        return np.floor_divide(flat, self.succ.shape[-1], out=flat), succ, prob
 
 
 @dataclass(frozen=True)
@@ -256,11 +258,12 @@ class RaggedAtoms:
         """``[succ, prob, tcost]`` of shape (len(pairs), w): some pairs' rows, first ``w`` slots."""
         return self._scatter(pairs, w, rows_first=True)
 
-    def positive(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(pairs, succ, prob)`` of every slot of positive probability, in pair order."""
+    def positive(self, probabilities: bool = True) -> tuple:
+        """``(pairs, succ, prob)`` of every slot of positive probability, in pair order (``prob``
+        None without ``probabilities``)."""
         pairs = np.repeat(np.arange(self.indptr.size - 1), np.diff(self.indptr))
         live = self.prob > 0
-        return pairs[live], self.succ[live], self.prob[live]
+        return pairs[live], self.succ[live], self.prob[live] if probabilities else None
 
 
 class AtomViews:
@@ -358,10 +361,11 @@ class AtomViews:
             blocks = [(idx, *self._atoms.gather(pairs[idx], w)) for w, idx in width_buckets(widths, K)]
         return blocks if outcome_costs else [(*b[:3], None) for b in blocks]
 
-    def positive_atoms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def positive_atoms(self, *, probabilities: bool = True) -> tuple:
         """Every transition of positive probability: ``(pairs, succ, prob)``, flat arrays in pair
-        order (pair ``s * A + a``), the kernel as a list of edges."""
-        return self._atoms.positive()
+        order (pair ``s * A + a``), the kernel as a list of edges; ``prob`` is None without
+        ``probabilities`` (a graph needs only the edges: 10^7 of them on a 10^6-cell grid)."""
+        return self._atoms.positive(probabilities)
 
     @cached_property
     def reverse_pairs(self) -> tuple[np.ndarray, np.ndarray]:
@@ -371,7 +375,7 @@ class AtomViews:
         probability of moving to state ``t`` are ``pairs[indptr[t]:indptr[t + 1]]``. Every
         attractor computation needs it; computed once per SSP.
         """
-        cols, rows, _ = self.positive_atoms()
+        cols, rows, _ = self.positive_atoms(probabilities=False)
         M = sp.csr_array((np.ones(rows.size, dtype=np.int8), (rows.astype(np.int64), cols)),
                          shape=(self.n_states, self._widths.size))  # fmt: skip
         M.sum_duplicates()

@@ -62,18 +62,22 @@ def reachers(succ: np.ndarray, weight: np.ndarray, src: np.ndarray, targets: np.
         True at the targets and at every state with a path to them.
     """
     S, K = succ.shape
-    keep = weight.ravel() > 0
-    return edge_reachers(np.repeat(np.arange(S), K)[keep], succ.ravel()[keep], src, targets)
+    keep = (weight.ravel() > 0) & np.repeat(src, K)
+    return _reverse_search(np.repeat(np.arange(S), K)[keep], succ.ravel()[keep], targets)
 
 
 def edge_reachers(tail: np.ndarray, head: np.ndarray, src: np.ndarray, targets: np.ndarray) -> np.ndarray:
     """:func:`reachers` on a graph given by its edges ``tail[i] -> head[i]`` (flat int arrays),
     e.g. :meth:`ssprisk.SSP.positive_atoms`."""
-    S = src.size
     keep = src[tail]
+    return _reverse_search(tail if keep.all() else tail[keep], head if keep.all() else head[keep], targets)
+
+
+def _reverse_search(tail: np.ndarray, head: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    S = targets.size
     # reverse edges head -> tail, plus a super node S -> every goal
-    r = np.concatenate([head[keep], np.full(int(targets.sum()), S)])
-    c = np.concatenate([tail[keep], np.flatnonzero(targets)])
+    r = np.concatenate([head, np.full(int(targets.sum()), S)])
+    c = np.concatenate([tail, np.flatnonzero(targets)])
     G = sp.csr_array((np.ones(r.size, dtype=np.int8), (r, c)), shape=(S + 1, S + 1))
     order = csgraph.breadth_first_order(G, S, directed=True, return_predecessors=False)
     out = np.zeros(S + 1, dtype=bool)

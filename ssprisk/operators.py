@@ -390,7 +390,7 @@ def block_edges(blocks: list, n_states: int) -> tuple[np.ndarray, np.ndarray, np
     for slots, succ, w, *_ in blocks:
         pos = w > 0
         parts.append((np.broadcast_to(states[slots][:, None], succ.shape)[pos], succ[pos], w[pos]))
-    return tuple(np.concatenate(a) for a in zip(*parts, strict=True))
+    return parts[0] if len(parts) == 1 else tuple(np.concatenate(a) for a in zip(*parts, strict=True))
 
 
 def policy_operator(ssp: SSP, risk: RiskMeasure, J, policy) -> np.ndarray:

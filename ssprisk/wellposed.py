@@ -398,7 +398,7 @@ def _traps(ssp: SSP, F: np.ndarray) -> np.ndarray:
     """The states outside F that reach the goal under no policy (in the graph of all actions)."""
     if F.all():
         return np.empty(0, dtype=np.int64)
-    pairs, succ, _ = ssp.positive_atoms()
+    pairs, succ, _ = ssp.positive_atoms(probabilities=False)
     reach = edge_reachers(pairs // ssp.n_actions, succ, np.ones(ssp.n_states, bool), ssp.is_goal)
     return np.flatnonzero(~reach & ~F)
 
