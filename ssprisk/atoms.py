@@ -27,6 +27,7 @@ __all__ = [
     "atom_widths_of",
     "padded_from_dense",
     "padded_from_sparse",
+    "segment_positions",
     "width_buckets",
     "worth_bucketing",
 ]
@@ -98,6 +99,12 @@ def padded_from_sparse(mats: list) -> tuple[np.ndarray, np.ndarray]:
         succ[rows, a, slot] = M.indices
         prob[rows, a, slot] = M.data
     return succ, prob
+
+
+def segment_positions(starts: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """``concatenate([arange(b, b + n) for b, n in zip(starts, lengths)])``, vectorized: the
+    flat positions of some CSR rows' entries (int64)."""
+    return np.repeat(starts - np.cumsum(lengths) + lengths, lengths) + np.arange(int(lengths.sum()))
 
 
 def atom_widths_of(prob: np.ndarray) -> np.ndarray:
@@ -221,9 +228,9 @@ class RaggedAtoms:
         n = pairs.size
         start = self.indptr[pairs]
         length = np.minimum(self.indptr[pairs + 1] - start, w)
-        col = np.repeat(np.arange(n), length)  # the pair of each real slot, and its slot k
-        k = np.arange(col.size) - np.repeat(np.cumsum(length) - length, length)
-        src = np.repeat(start, length) + k
+        src = segment_positions(start, length)  # each real slot, its pair and its slot k
+        col = np.repeat(np.arange(n), length)
+        k = src - np.repeat(start, length)
         at = (col, k) if rows_first else (k, col)
         own = (pairs // self.n_actions).astype(self.succ.dtype)
         shape = (n, w) if rows_first else (w, n)
@@ -238,8 +245,8 @@ class RaggedAtoms:
         """``[succ, prob, tcost]`` as the padded layout of width ``K``, (S, A, K), built anew."""
         S = (self.indptr.size - 1) // self.n_actions
         out = [
-            None if a is None else np.ascontiguousarray(a.T).reshape(S, self.n_actions, self.K)
-            for a in self.gather(np.arange(S * self.n_actions), self.K)
+            None if a is None else a.reshape(S, self.n_actions, self.K)
+            for a in self.rows(np.arange(S * self.n_actions), self.K)
         ]
         for a in out:
             if a is not None:
@@ -261,9 +268,9 @@ class RaggedAtoms:
     def positive(self, probabilities: bool = True) -> tuple:
         """``(pairs, succ, prob)`` of every slot of positive probability, in pair order (``prob``
         None without ``probabilities``)."""
+        # every stored slot has positive probability (canonical rows: zeros dropped)
         pairs = np.repeat(np.arange(self.indptr.size - 1), np.diff(self.indptr))
-        live = self.prob > 0
-        return pairs[live], self.succ[live], self.prob[live] if probabilities else None
+        return pairs, self.succ, self.prob if probabilities else None
 
 
 class AtomViews:

@@ -23,6 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
 
+from .atoms import segment_positions
 from .mdp import SSP, check_ssp
 from .risk import Expectation, RiskMeasure, check_risk
 
@@ -114,13 +115,8 @@ class Attractor:
 
 def _gather(indptr: np.ndarray, data: np.ndarray, rows: np.ndarray) -> np.ndarray:
     """Concatenate ``data[indptr[r]:indptr[r+1]]`` over ``rows``, vectorized."""
-    starts, stops = indptr[rows], indptr[rows + 1]
-    counts = stops - starts
-    total = int(counts.sum())
-    if total == 0:
-        return np.empty(0, dtype=data.dtype)
-    offsets = np.repeat(starts - np.cumsum(counts) + counts, counts)
-    return data[offsets + np.arange(total)]
+    starts = indptr[rows]
+    return data[segment_positions(starts, indptr[rows + 1] - starts)]
 
 
 def attractor(ssp: SSP, escape, *, mode: str, allowed: np.ndarray | None = None) -> Attractor:

@@ -408,7 +408,6 @@ class SSP(AtomViews):
         step = self._step_cost(np.max) if self._has_tcost else self._cost
         return float(step[self._available].max())
 
-    # ------------------------------------------------------------------ derived data
     # ------------------------------------------------------------------ conversions
     def to_dense(self) -> tuple[np.ndarray, np.ndarray]:
         """Return ``(P, cost)`` with ``P`` of shape (A, S, S) and ``cost`` of shape (S, A)."""

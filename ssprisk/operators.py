@@ -162,18 +162,17 @@ def risk_values(
         return block_values(risk, J, ssp.pair_atoms(pairs, outcome_costs=outcome_costs), ssp.n_states, warm)
     if states is None and ssp.atom_buckets is not None:
         return bucket_values(ssp, risk, J, warm, outcome_costs)
-    if states is not None and ssp.storage == "ragged":  # the states' pairs, by width
+    if states is not None:  # the states' pairs, grouped by width as kernel_values would group them
         A = ssp.n_actions
         pairs = (np.asarray(states)[:, None] * A + np.arange(A)).ravel()
-        flat_warm = None if warm is None else warm.reshape(-1)
-        blocks = ssp.pair_atoms(pairs, outcome_costs=outcome_costs)
-        return block_values(risk, J, blocks, pairs.size, flat_warm).reshape(-1, A)
+        flat_warm = None if warm is None else warm.reshape(-1).copy()
+        val = block_values(risk, J, ssp.pair_atoms(pairs, outcome_costs=outcome_costs), pairs.size, flat_warm)
+        if warm is not None:
+            warm[...] = flat_warm.reshape(warm.shape)
+        return val.reshape(-1, A)
     succT, probT = ssp.atoms_first
     tcT = ssp.outcome_cost_first if outcome_costs else None
     widths = ssp.atom_widths
-    if states is not None:
-        succT, probT, widths = succT[:, states], probT[:, states], widths[states]
-        tcT = None if tcT is None else tcT[:, states]
     vT = J[succT] if tcT is None else J[succT] + tcT  # the outcome's cost, then the value
     val, w = kernel_values(risk, vT, probT, widths, warm)
     if w is not None and warm is not None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+from .atoms import segment_positions
 from .errors import InvalidSSPError
 
 __all__ = [
@@ -452,7 +453,7 @@ def check_goals_csr(kernel: dict, goals: np.ndarray, is_goal: np.ndarray) -> Non
     pairs = (goals[:, None] * A + np.arange(A)).ravel()
     lo, n = indptr[pairs], indptr[pairs + 1] - indptr[pairs]
     entry_pair = np.repeat(np.arange(pairs.size), n)
-    at = np.repeat(lo, n) + np.arange(entry_pair.size) - np.repeat(np.cumsum(n) - n, n)
+    at = segment_positions(lo, n)
     mass = np.bincount(entry_pair, weights=prob[at] * is_goal[succ[at]], minlength=pairs.size)
     step = kernel["cost"].ravel()[pairs]
     if tc is not None:

@@ -145,6 +145,9 @@ def test_graph_routines_and_operators_agree_on_both_storages(seed):
         states = np.array([0, P.n_states - 1])
         np.testing.assert_allclose(risk_values(R, risk, J, states=states), risk_values(P, risk, J, states=states),
                                    rtol=1e-12, atol=1e-12)  # fmt: skip
+        # the states' rows (their own path) against the same rows of every pair's values
+        np.testing.assert_allclose(risk_values(P, risk, J, states=states), risk_values(P, risk, J)[states],
+                                   rtol=1e-12, atol=1e-12)  # fmt: skip
         np.testing.assert_allclose(q_values(R, risk, J), q_values(P, risk, J), rtol=1e-12, atol=1e-12)
         ca, cb = ssprisk.robust_certificate(P, risk), ssprisk.robust_certificate(R, risk)
         assert (ca.finite, ca.all_policies_finite, ca.tau) == (cb.finite, cb.all_policies_finite, cb.tau)
