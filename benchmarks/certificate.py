@@ -4,16 +4,15 @@ For each model of ``benchmarks/storm.py`` (the rover grids, stormpy's PRISM exam
 ``--suite``, the benchmark suite's MDPs), in the same process, best of ``--repeat``:
 
 * ``solve``: ``ssprisk.solve(ssp, CVaR(0.7), on_failure="return")``, which decides finiteness
-  with ``robust_certificate(bound=False)`` inside;
+  with ``finite_certificate`` inside;
 * ``cert_decide``: ``robust_certificate(ssp, CVaR(0.7), bound=False)``;
-* ``cert_bound``: ``robust_certificate(ssp, CVaR(0.7))``, the default, which adds the
-  all-policies verdict and the bound :math:`\\tau \\bar c / (1 - \\bar u_\\tau)` scanned over
-  :math:`\\tau`;
-* ``ratio = cert_bound / solve``;
-* for the decision about a bound that is not a scan: ``policy_eval``, the time of
-  ``evaluate_policy(ssp, CVaR(0.7), cert.policy, tol=1e-3)`` (the attractor's policy, whose
-  value bounds J*), ``eval_bound = max J_mu (1 + 1e-3)`` over the finite states, its status,
-  and ``eval_ratio = (cert_decide + policy_eval) / solve``.
+* ``cert_bound``: ``robust_certificate(ssp, CVaR(0.7))``, the default: the all-policies
+  verdict and the certified value of the attractor's policy (``bound_method`` says which bound
+  was used: ``evaluation``, or ``tau`` where the evaluation could not certify);
+* ``ratio = cert_bound / solve`` (target: at most 1);
+* ``cert_tau`` and ``tau_bound``: the same with ``method="tau"``, the scanned bound
+  :math:`\tau \bar c / (1 - \bar u_\tau)` along that policy, for comparison;
+* ``max_J``: the largest finite value of the solve, which every bound must exceed.
 """
 
 from __future__ import annotations
@@ -21,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from ssprisk import CVaR, evaluate_policy, robust_certificate, solve
+from ssprisk import CVaR, robust_certificate, solve
 from ssprisk.io import from_storm
 from ssprisk.rover import RoverGrid
 
@@ -34,16 +33,12 @@ def measure(name: str, ssp, repeat: int) -> dict:
     t_solve, sol = timed(lambda: solve(ssp, risk, on_failure="return"), repeat)
     t_decide, _ = timed(lambda: robust_certificate(ssp, risk, bound=False), repeat)
     t_bound, cert = timed(lambda: robust_certificate(ssp, risk), repeat)
+    t_tau, tau = timed(lambda: robust_certificate(ssp, risk, method="tau"), repeat)
     finite = np.isfinite(sol.J)
-    pol = np.where(cert.policy >= 0, cert.policy, 0)
-    t_eval, ev = timed(lambda: evaluate_policy(ssp, risk, pol, tol=1e-3, on_failure="return"), repeat)
-    F = cert.finite_states
-    eval_bound = float(ev.J[F].max()) * (1 + 1e-3) if F.any() and ev.status == "optimal" else np.nan
     return {"model": name, "states": ssp.n_states, "solve": t_solve, "status": sol.status,
-            "cert_decide": t_decide, "cert_bound": t_bound, "ratio": t_bound / t_solve, "tau": cert.tau,
-            "bound": cert.bound, "max_J": float(sol.J[finite].max()) if finite.any() else np.nan,
-            "policy_eval": t_eval, "eval_status": ev.status, "eval_bound": eval_bound,
-            "eval_ratio": (t_decide + t_eval) / t_solve}  # fmt: skip
+            "cert_decide": t_decide, "cert_bound": t_bound, "ratio": t_bound / t_solve,
+            "bound_method": cert.bound_method, "bound": cert.bound, "cert_tau": t_tau, "tau_bound": tau.bound,
+            "max_J": float(sol.J[finite].max()) if finite.any() else np.nan, "tau": cert.tau}  # fmt: skip
 
 
 def main():

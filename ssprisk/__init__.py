@@ -8,12 +8,13 @@ difference-convex programs, and the rover experiment of its Table 1.
 The modules form layers, each importing only from the ones above it in this list:
 ``errors``, ``status``, ``outputs``, ``progress`` → ``validation``, ``records``, ``atoms`` → ``mdp`` → ``risk`` →
 ``linalg`` → ``operators`` → ``graph`` → ``wellposed`` → ``solution`` → ``settings`` → ``evaluation`` →
-``certification`` → ``solvers`` → ``dcp`` → ``api`` → ``io``, ``gridworld``, ``rover``, ``simulate``,
+``certification`` → ``bounds`` → ``solvers`` → ``dcp`` → ``api`` → ``io``, ``gridworld``, ``rover``, ``simulate``,
 ``examples`` → ``sweep`` → ``experiments``, ``variants`` → ``figures`` → ``cli``.
 """
 
 from . import status
 from .api import METHODS, solve
+from .bounds import robust_certificate
 from .certification import evaluate_policy
 from .dcp import DCProgram, build_dcp, solve_dcp
 from .errors import ConvergenceError, ConvergenceWarning, IllPosedError, InvalidSSPError, SolverError
@@ -42,9 +43,9 @@ from .wellposed import (
     Prop2Bound,
     RobustCertificate,
     check_assumption1,
+    finite_certificate,
     proposition2_bound,
     robust_attractor,
-    robust_certificate,
 )
 
 __version__ = "0.1.0"
@@ -81,6 +82,7 @@ __all__ = [
     "brute_force",
     "check_assumption1",
     "proposition2_bound",
+    "finite_certificate",
     "robust_certificate",
     "robust_attractor",
     "bound_table",

@@ -70,7 +70,15 @@ class ErrorBound:
     scale: float = 0.0
 
 
-def certify(ctx: SolveContext, J: np.ndarray, policy: np.ndarray, *, optimize: bool = True, tol: float | None = None):
+def certify(
+    ctx: SolveContext,
+    J: np.ndarray,
+    policy: np.ndarray,
+    *,
+    optimize: bool = True,
+    tol: float | None = None,
+    proper: bool = False,
+):
     r"""Evaluate ``policy`` exactly from ``J`` and bound the error of its value.
 
     **Theorem.** Let :math:`\hat J \ge 0` (zero on the goal), :math:`\mu` a policy,
@@ -137,7 +145,9 @@ def certify(ctx: SolveContext, J: np.ndarray, policy: np.ndarray, *, optimize: b
 
     With ``optimize=False`` (a fixed policy, :func:`evaluate_policy`) :math:`J^*` is
     :math:`J_\mu`, :math:`\mathfrak D` is :math:`\mathfrak D_\mu` and :math:`c_\min =
-    c^\mu_\min`. Both residuals are enlarged by the round-off of one operator evaluation,
+    c^\mu_\min`. With zero costs the policy's robust properness is checked on the graph, unless
+    the caller knows it (``proper=True``, e.g. a robust attractor's policy). Both residuals are
+    enlarged by the round-off of one operator evaluation,
     :math:`K \epsilon_{\text{mach}} \max_s \hat J(s)`, so values beyond what float64 resolves
     get a bound of order one or no bound at all.
 
@@ -156,7 +166,7 @@ def certify(ctx: SolveContext, J: np.ndarray, policy: np.ndarray, *, optimize: b
     # a few Newton steps from J, to the residual the linear solver can deliver
     tight = 1e-12 if ctx.lin.backend == "amg" else 1e-15
     c_mu = float(ssp.step_cost_min[np.flatnonzero(unk), policy[unk]].min())
-    if c_mu <= 0 and not _robustly_proper(ctx, policy):
+    if c_mu <= 0 and not proper and not _robustly_proper(ctx, policy):
         # with zero costs a finite fixed point of D_mu does not prove properness: check it
         return None, policy, ErrorBound(np.inf, np.inf, np.inf, 0.0, "the policy is not robustly proper")
     J = np.where(ctx.finite, J, 0.0)

@@ -33,6 +33,7 @@ import pandas
 
 from . import __version__
 from .api import solve
+from .bounds import robust_certificate
 from .errors import IllPosedError
 from .examples import one_state_example
 from .experiments import (
@@ -53,7 +54,7 @@ from .simulate import memory_estimate
 from .status import ILL_POSED
 from .sweep import expand, sweep
 from .variants import model_panel
-from .wellposed import proposition2_bound, robust_certificate
+from .wellposed import finite_certificate, proposition2_bound
 
 __all__ = ["main", "build_parser"]
 
@@ -198,7 +199,7 @@ def _solve(args) -> int:
     risk = args.risk
     sol = solve(grid.ssp, risk, method=args.method, on_failure="return", progress=args.progress)
     # the certificate the solver used (the DCP computes its own bound, not this verdict)
-    cert = sol.certificate if sol.certificate is not None else robust_certificate(grid.ssp, risk, bound=False)
+    cert = sol.certificate if sol.certificate is not None else finite_certificate(grid.ssp, risk)
     mode = "" if args.collision_cost is None else f", {args.obstacle_mode} obstacles (C={args.collision_cost:g})"
     head = f"{M}x{N} rover grid, slip {args.slip:g} ({args.slip_model}){mode}, seed {seed}"
     print(f"{head}, risk {risk.name}, method {args.method}")

@@ -54,13 +54,16 @@ is the LP of an SSP with the worst-case kernels at :math:`J_k`. Its optimum
 LP, and LP-feasible points are feasible for the DC program), so the iterates increase to
 :math:`J^*`, the fixed point.
 
-**Bounds and initialization.** We add :math:`0 \le J \le U`, where :math:`U` is the bound
-of :func:`ssprisk.robust_certificate` (valid: every feasible point is below :math:`J^*
-\le U`); it keeps the first, slack-penalized subproblem bounded. The starting point is the
-risk-neutral value :math:`J^{\mathbb E}`, which is feasible (:math:`\sigma \ge \mathbb E`)
-and, unlike :math:`J = 0`, not a point of ties for the worst-case kernel (``init="zero"``
-is available). dccp's slack penalty starts at ``tau_ini = 10 * n_states`` so that the slack
-does not pay (its default 0.005 makes the first subproblem run to the bounds).
+**Bounds and initialization.** We add :math:`0 \le J \le U`, where :math:`U` is the
+:math:`\tau`-step bound of :func:`ssprisk.robust_certificate` (``method="tau",
+all_policies=True``; valid: every feasible point is below :math:`J^* \le U`). Not its
+tighter default, the value of a policy: dccp's path depends on the box, and with twice that
+bound the exact EVaR_0.3 program on the 4×5 rover grid ends infeasible. It keeps the first,
+slack-penalized subproblem bounded. The starting point is the risk-neutral value
+:math:`J^{\mathbb E}`, which is feasible (:math:`\sigma \ge \mathbb E`) and, unlike :math:`J
+= 0`, not a point of ties for the worst-case kernel (``init="zero"`` is available). dccp's
+slack penalty starts at ``tau_ini = 10 * n_states`` so that the slack does not pay (its
+default 0.005 makes the first subproblem run to the bounds).
 """
 
 from __future__ import annotations
@@ -79,6 +82,7 @@ from cvxpy.transforms.partial_optimize import PartialProblem, partial_optimize
 from dccp.problem import DCCP
 from dccp.utils import DCCPSettings, NonDCCPError
 
+from .bounds import robust_certificate
 from .errors import IllPosedError, SolverError
 from .evaluation import ill_posed_solution
 from .mdp import SSP
@@ -89,7 +93,6 @@ from .settings import DCPSettings
 from .solution import Solution
 from .solvers import policy_iteration
 from .status import OPTIMAL, OPTIMAL_INACCURATE, UNBOUNDED, from_cvxpy
-from .wellposed import robust_certificate
 
 __all__ = ["DCProgram", "RiskTransition", "build_dcp", "solve_dcp", "FORMULATIONS"]
 
@@ -273,9 +276,9 @@ def _quiet_sparse_values():
 
 
 def _upper_bound(ssp: SSP, risk: RiskMeasure, upper) -> float:
-    """The box ``J <= U``: the given bound, or the robust certificate's (raising if infinite)."""
+    """The box ``J <= U``: the given bound, or the certificate's tau-step bound (raising if infinite)."""
     if upper is None:
-        cert = robust_certificate(ssp, risk)
+        cert = robust_certificate(ssp, risk, method="tau", all_policies=True)
         if not cert.finite:
             raise IllPosedError(
                 f"the {risk.name} values are infinite at states {cert.offending_states[:10].tolist()}; "
@@ -353,7 +356,8 @@ def build_dcp(
     formulation : {"exact", "paper"}
         The sound DCP, or the Appendix's relaxation (see the module docstring).
     upper : float, optional
-        Upper bound ``U`` on every ``J(s)``; default: the robust certificate's bound.
+        Upper bound ``U`` on every ``J(s)``; default: the robust certificate's
+        :math:`\tau`-step bound (see the module docstring).
     zeta_bounds : (float, float), optional
         Box on the paper formulation's shared ``zeta`` (default ``(-U, U)`` for CVaR,
         ``(1e-3, 1)`` for EVaR, which keeps the scaled values below ``U`` so that the

@@ -44,7 +44,7 @@ from .progress import IterationProgress
 from .risk import RiskMeasure, check_risk
 from .solution import Solution
 from .status import ILL_POSED, MAX_ITER, OPTIMAL, OVERFLOW
-from .wellposed import RobustCertificate, robust_certificate
+from .wellposed import RobustCertificate, finite_certificate
 
 __all__ = [
     "SolveContext",
@@ -200,7 +200,7 @@ def make_context(
     if not check_wellposed:
         finite, allowed, cert = np.ones(S, bool), None, None
     else:
-        cert = robust_certificate(ssp, risk, bound=False) if cert is None else _given_certificate(ssp, risk, cert)
+        cert = finite_certificate(ssp, risk) if cert is None else _given_certificate(ssp, risk, cert)
         if not cert.finite and on_failure == "raise":
             raise IllPosedError(cert.describe(ssp.start), states=cert.offending_states, certificate=cert)
         finite = cert.finite_states.copy()

@@ -18,6 +18,7 @@ import numpy as np
 import pandas as pd
 
 from .api import solve
+from .bounds import robust_certificate
 from .dcp import solve_dcp
 from .errors import IllPosedError, SolverError
 from .examples import one_state_example
@@ -28,7 +29,7 @@ from .rover import PAPER_SIZES, RoverGrid, paper_grid, paper_grid_spec
 from .simulate import simulate
 from .solvers import brute_force, value_iteration
 from .sweep import sweep
-from .wellposed import check_assumption1, proposition2_bound, robust_certificate
+from .wellposed import check_assumption1, proposition2_bound
 
 __all__ = [
     "PAPER_RISKS",
@@ -305,7 +306,8 @@ def bound_table(ssps: dict, risks) -> pd.DataFrame:
     for name, ssp in ssps.items():
         p2 = proposition2_bound(ssp)
         for risk in risks:
-            cert = robust_certificate(ssp, risk)
+            # the tau-step bounds, the robust counterpart of Proposition 2 that the table compares
+            cert = robust_certificate(ssp, risk, method="tau", all_policies=True)
             if cert.finite:
                 sol = solve(ssp, risk, certificate=cert, on_failure="return")  # certified or not
                 J_max, J0 = float(sol.J.max()), sol.value_at()

@@ -18,6 +18,7 @@ from matplotlib.colors import ListedColormap
 from matplotlib.patches import Patch
 
 from .api import solve
+from .bounds import robust_certificate
 from .examples import one_state_example, random_ssp
 from .experiments import PAPER_RISKS, QUICK_SLIPS, SLIPS, sensitivity, table1
 from .outputs import atomic_path
@@ -25,7 +26,7 @@ from .risk import CVaR, EVaR, Expectation
 from .rover import RoverGrid, paper_grid
 from .solvers import newton, policy_iteration, value_iteration
 from .variants import model_panel, stored_study
-from .wellposed import proposition2_bound, robust_certificate
+from .wellposed import proposition2_bound
 
 __all__ = [
     "render_policy",
@@ -290,7 +291,7 @@ def fig_bounds(*, p_loop: float = 0.5):
     fig, ax = plt.subplots(figsize=(6.0, 3.8))
     for cls, color in ((CVaR, "C0"), (EVaR, "C1")):
         exact = [solve(ssp, cls(e)).value_at() for e in eps]
-        robust = [robust_certificate(ssp, cls(e)).bound for e in eps]
+        robust = [robust_certificate(ssp, cls(e), method="tau").bound for e in eps]
         ax.semilogy(eps, exact, color=color, lw=1.6, label=f"{cls.__name__}: exact J*")
         ax.semilogy(eps[::4], robust[::4], "o", mfc="none", mec=color, ms=5,
                     label=f"{cls.__name__}: robust bound (= J* here)")  # fmt: skip

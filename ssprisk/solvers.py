@@ -46,7 +46,7 @@ from .risk import Expectation, RiskMeasure
 from .settings import NewtonSettings, PISettings, VISettings
 from .solution import Solution
 from .status import ILL_POSED, MAX_ITER, OPTIMAL, OVERFLOW
-from .wellposed import robust_certificate
+from .wellposed import finite_certificate
 
 __all__ = ["value_iteration", "policy_iteration", "newton", "brute_force", "default_policy0"]
 
@@ -113,7 +113,7 @@ def _pi_from(ctx: SolveContext, rec: IterationRecord, tol: float, max_iter: int,
 # --------------------------------------------------------------------------- starting policies
 def _robust_policy0(ctx: SolveContext) -> np.ndarray:
     """The robust attractor's policy: robustly proper on every finite state."""
-    cert = ctx.cert if ctx.cert is not None else robust_certificate(ctx.ssp, ctx.risk, bound=False)
+    cert = ctx.cert if ctx.cert is not None else finite_certificate(ctx.ssp, ctx.risk)
     return np.where(cert.policy >= 0, cert.policy, 0)
 
 

@@ -21,7 +21,9 @@ infinite. The gap is in the proof's steps (7e)-(7f): the risk envelope reweights
 transition probabilities, so the probability of not reaching the goal has to be taken
 under the worst-case (distorted) kernels, not the nominal ones.
 
-**The robust certificate** (:func:`robust_certificate`) repairs this. Write
+**The robust certificate** (:func:`finite_certificate` decides finiteness,
+:func:`tau_bound` gives the bound below; :func:`ssprisk.robust_certificate` combines them with
+a tighter bound from the value of a policy) repairs this. Write
 :math:`\rho_{s,a}` for the one-step risk measure at :math:`(s, a)` and
 :math:`\mathbf 1_B` for the indicator of a set :math:`B`.
 
@@ -80,7 +82,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .graph import Attractor, attractor, edge_reachers, graph_escape, risk_escape, robust_attractor
+from .graph import Attractor, attractor, edge_reachers, graph_escape, robust_attractor
 from .mdp import SSP, check_ssp
 from .operators import block_values
 from .risk import Expectation, RiskMeasure, check_risk
@@ -90,8 +92,9 @@ __all__ = [
     "Prop2Bound",
     "RobustCertificate",
     "check_assumption1",
+    "finite_certificate",
     "proposition2_bound",
-    "robust_certificate",
+    "tau_bound",
     # re-exported from ssprisk.graph, where they live
     "robust_attractor",
     "Attractor",
@@ -225,7 +228,7 @@ def proposition2_bound(ssp: SSP, tau: int | None = None, *, tau_max: int | None 
     :math:`w_k(s) = \max_a \sum_{s'} T(s'\mid s,a)\,w_{k-1}(s')`.
 
     The bound holds for the **expectation** only; for risk-averse measures use
-    :func:`robust_certificate` (see the module docstring for the counterexample).
+    :func:`ssprisk.robust_certificate` (see the module docstring for the counterexample).
 
     Parameters
     ----------
@@ -259,18 +262,21 @@ def proposition2_bound(ssp: SSP, tau: int | None = None, *, tau_max: int | None 
 # --------------------------------------------------------------------------- robust certificate
 @dataclass(frozen=True)
 class RobustCertificate:
-    r"""Result of :func:`robust_certificate`.
+    r"""Result of :func:`ssprisk.robust_certificate` (and of :func:`finite_certificate`).
 
     Attributes
     ----------
     finite : bool
         Whether :math:`J^*` is finite at every state.
     all_policies_finite : bool or None
-        Whether every policy has a finite value (None when computed with ``bound=False``).
+        Whether every policy is robustly proper, so has a finite value (None unless asked for
+        with ``all_policies=True``).
     bound : float
-        An upper bound on :math:`J^*` at every state (``inf`` when none applies).
-    all_policies_bound : float
-        An upper bound on every policy's value (``inf`` when none applies).
+        An upper bound on :math:`J^*` at every state (``inf`` when none applies or none was
+        asked for); ``bound_method`` says how it was obtained.
+    all_policies_bound : float or None
+        An upper bound on every policy's value (``inf`` when none applies; None unless
+        asked for with ``all_policies=True``).
     tau : int or None
         Depth of the robust ("some action") attractor: the :math:`\tau` of the certificate.
     offending_states : ndarray of int
@@ -282,17 +288,22 @@ class RobustCertificate:
     allowed : ndarray of bool, shape (S, A)
         The actions that keep the process inside the finite states.
     u_bar : float
-        :math:`\max_s u_\tau(s)` used in ``bound``.
+        :math:`\max_s u_\tau(s)` of the :math:`\tau`-step bound along ``policy`` (nan when
+        that bound was not computed).
     traps : ndarray of int
         The offending states that cannot reach the goal under any policy at all (absorbing
         traps: dead ends and closed sets of non-goal states).
     risk : RiskMeasure
+    bound_method : str
+        ``"evaluation"`` (the certified value of ``policy``), ``"tau"`` (the :math:`\tau`-step
+        bound along ``policy``), ``"all_policies"`` (the :math:`\tau`-step bound over every
+        policy, when it is the smaller) or ``"none"``.
     """
 
     finite: bool
     all_policies_finite: bool | None
     bound: float
-    all_policies_bound: float
+    all_policies_bound: float | None
     tau: int | None
     offending_states: np.ndarray
     finite_states: np.ndarray = field(repr=False)
@@ -301,6 +312,7 @@ class RobustCertificate:
     u_bar: float
     traps: np.ndarray
     risk: RiskMeasure
+    bound_method: str = "none"
 
     def describe(self, start: int | None = None) -> str:
         """Why the values are infinite, in words (the message of :class:`~ssprisk.IllPosedError`).
@@ -335,63 +347,87 @@ def _show(states: np.ndarray) -> str:
     return ", ".join(str(int(s)) for s in states[:10]) + (", ..." if states.size > 10 else "")
 
 
-def robust_certificate(
-    ssp: SSP, risk: RiskMeasure, *, bound: bool = True, tau_max: int | None = None
-) -> RobustCertificate:
-    r"""Decide whether the nested risk values are finite, and bound them.
+def finite_certificate(ssp: SSP, risk: RiskMeasure) -> RobustCertificate:
+    r"""Decide which nested risk values are finite (the certificate without its bounds).
 
-    See the module docstring for the conditions, the bound and its proof.
+    Computes the largest set :math:`F` of the module docstring (*Finite values*) with a
+    robustly proper policy on it. This is what the solvers need, and it costs a few robust
+    attractors, linear in the transitions. :func:`ssprisk.robust_certificate` adds the bounds.
 
-    Parameters
-    ----------
-    ssp : SSP
-    risk : RiskMeasure
-    bound : bool, optional
-        Compute the bounds and the all-policies verdict (default True). Deciding
-        finiteness alone is cheaper (the solvers use ``bound=False``).
-    tau_max : int, optional
-        The bound is minimized over :math:`\tau \in [\tau, \tau_{\max}]` (default
-        ``2 * tau + 10``).
+    Returns
+    -------
+    RobustCertificate
+        With ``bound = inf``, ``all_policies_finite = None``, ``all_policies_bound = None``,
+        ``u_bar = nan`` and ``bound_method = "none"``.
 
     Examples
     --------
     >>> import numpy as np, ssprisk
     >>> P = np.array([[[0.5, 0.5], [0.0, 1.0]]])
     >>> ssp = ssprisk.SSP.from_dense(P, [[1.0], [0.0]], goal=1, start=0)
-    >>> c = ssprisk.robust_certificate(ssp, ssprisk.CVaR(0.7))
-    >>> c.finite, round(c.bound, 12)
-    (True, 3.5)
-    >>> ssprisk.robust_certificate(ssp, ssprisk.CVaR(0.5)).finite
-    False
+    >>> c = finite_certificate(ssp, ssprisk.CVaR(0.7))
+    >>> c.finite, c.tau, c.offending_states.size
+    (True, 1, 0)
+    >>> finite_certificate(ssp, ssprisk.CVaR(0.5)).offending_states
+    array([0])
     """
-    escape = risk_escape(check_ssp(ssp), check_risk(risk))
+    check_ssp(ssp)
+    check_risk(risk)
     att, F, allowed = _finite_set(ssp, risk)
     finite = bool(F.all())
-    # The all-policies verdict costs a second attractor; the solvers (bound=False) skip it.
-    att_all = attractor(ssp, escape, mode="all") if bound else None
-    b = b_all = np.inf
-    u_bar = 1.0
-    if bound and F.any():
-        b, u_bar = _robust_bound(ssp, risk, att.depth, tau_max, policy=np.where(att.policy >= 0, att.policy, 0), F=F)
-        if not finite:
-            b = np.inf  # a bound on J* everywhere does not exist
-    if bound and att_all.covers:
-        b_all, _ = _robust_bound(ssp, risk, att_all.depth, tau_max)
-        b = min(b, b_all)
     return RobustCertificate(
         finite=finite,
-        all_policies_finite=att_all.covers if bound else None,
-        bound=float(b),
-        all_policies_bound=float(b_all),
+        all_policies_finite=None,
+        bound=np.inf,
+        all_policies_bound=None,
         tau=att.depth if finite else None,
         offending_states=np.flatnonzero(~F),
         finite_states=F,
         policy=att.policy,
         allowed=allowed,
-        u_bar=u_bar,
+        u_bar=np.nan,
         traps=_traps(ssp, F),
         risk=risk,
     )
+
+
+def tau_bound(
+    ssp: SSP, risk: RiskMeasure, tau: int, *, policy=None, states=None, tau_max: int | None = None
+) -> tuple[float, float]:
+    r"""The bound :math:`\tau\bar c/(1 - \bar u_\tau)` of the module docstring, minimized over :math:`\tau`.
+
+    Parameters
+    ----------
+    ssp : SSP
+    risk : RiskMeasure
+    tau : int
+        The smallest :math:`\tau` scanned (the depth of the attractor that makes
+        :math:`\bar u_\tau < 1` possible).
+    policy : array_like of int, shape (S,), optional
+        Bound this policy's value (default: every policy's, maximizing over actions).
+    states : ndarray of bool, shape (S,), optional
+        Take :math:`\bar u_\tau` over these states only (default: all).
+    tau_max : int, optional
+        The largest :math:`\tau` scanned (default ``2 * tau + 10``). The scan stops early once
+        :math:`k\bar c` exceeds the best bound found.
+
+    Returns
+    -------
+    bound : float
+        ``inf`` when every scanned :math:`\bar u_\tau` is 1.
+    u_bar : float
+        :math:`\bar u_\tau` at the minimizing :math:`\tau`.
+
+    Notes
+    -----
+    The scan costs one application of the risk operator to all pairs in play per
+    :math:`\tau`, so :math:`O(\tau\,\mathrm{nnz})` in all.
+    """
+    tau = max(int(tau), 1)
+    hi = int(tau_max) if tau_max is not None else 2 * tau + 10
+    u = _indicator_risk(ssp, risk, hi, policy=policy, states=states, stop=(ssp.max_cost, tau))
+    b, k, _ = _bound_from(u, ssp.max_cost, tau)
+    return b, float(u[k])
 
 
 def _traps(ssp: SSP, F: np.ndarray) -> np.ndarray:
@@ -420,11 +456,3 @@ def _finite_set(ssp: SSP, risk: RiskMeasure) -> tuple[Attractor, np.ndarray, np.
         if np.array_equal(new_allowed, allowed):
             return att, F, allowed
         allowed = new_allowed
-
-
-def _robust_bound(ssp: SSP, risk: RiskMeasure, tau: int, tau_max, *, policy=None, F=None) -> tuple[float, float]:
-    """The bound tau c_bar / (1 - u_bar_tau), minimized over tau in [tau, tau_max]; and its u_bar."""
-    hi = int(tau_max) if tau_max is not None else 2 * tau + 10
-    u = _indicator_risk(ssp, risk, hi, policy=policy, states=F, stop=(ssp.max_cost, max(tau, 1)))
-    b, k, _ = _bound_from(u, ssp.max_cost, max(tau, 1))
-    return b, float(u[k])

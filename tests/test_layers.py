@@ -95,6 +95,7 @@ def test_the_layers_point_one_way():
         "ssprisk.wellposed",
         "ssprisk.evaluation",
         "ssprisk.certification",
+        "ssprisk.bounds",
         "ssprisk.solvers",
         "ssprisk.dcp",
         "ssprisk.api",

@@ -149,7 +149,9 @@ def test_graph_routines_and_operators_agree_on_both_storages(seed):
         np.testing.assert_allclose(risk_values(P, risk, J, states=states), risk_values(P, risk, J)[states],
                                    rtol=1e-12, atol=1e-12)  # fmt: skip
         np.testing.assert_allclose(q_values(R, risk, J), q_values(P, risk, J), rtol=1e-12, atol=1e-12)
-        ca, cb = ssprisk.robust_certificate(P, risk), ssprisk.robust_certificate(R, risk)
+        ca, cb = (ssprisk.robust_certificate(m, risk, all_policies=True) for m in (P, R))
+        da, db = ssprisk.robust_certificate(P, risk), ssprisk.robust_certificate(R, risk)
+        assert da.bound_method == db.bound_method and da.bound == pytest.approx(db.bound, rel=1e-12)
         assert (ca.finite, ca.all_policies_finite, ca.tau) == (cb.finite, cb.all_policies_finite, cb.tau)
         same(ca.finite_states, cb.finite_states)
         same(ca.traps, cb.traps)

@@ -47,11 +47,16 @@ def test_paper_bound_violated_by_finite_cvar_value():
 def test_one_state_robust_certificate():
     ssp = one_state_example()
     c = robust_certificate(ssp, CVaR(0.7))
-    assert c.finite and c.all_policies_finite and c.tau == 1
-    assert c.bound == pytest.approx(3.5)  # tight: equals the exact value
+    assert c.finite and c.all_policies_finite is None and c.tau == 1
+    assert robust_certificate(ssp, CVaR(0.7), all_policies=True).all_policies_finite
+    # the attractor's policy is the only one: its certified value is J* itself
+    assert c.bound_method == "evaluation" and c.bound == pytest.approx(3.5, rel=1e-12) and c.bound >= 3.5
+    assert np.isnan(c.u_bar) and c.all_policies_bound is None
+    c = robust_certificate(ssp, CVaR(0.7), method="tau")
+    assert c.bound_method == "tau" and c.bound == pytest.approx(3.5)  # tight as well
     assert c.u_bar == pytest.approx(0.5 / 0.7)
     for r in [CVaR(0.5), CVaR(0.2), EVaR(0.5), EVaR(0.3), WorstCase()]:
-        c = robust_certificate(ssp, r)
+        c = robust_certificate(ssp, r, all_policies=True)
         assert not c.finite and not c.all_policies_finite and c.bound == np.inf
         assert c.offending_states.tolist() == [0] and c.traps.size == 0  # it reaches the goal: no trap
     c = robust_certificate(ssp, EVaR(0.51))
@@ -77,7 +82,7 @@ def test_assumption1_fails_with_self_loop_and_reports_states():
     assert chk.offending_states.tolist() == [0, 1]
     assert proposition2_bound(ssp).bound == np.inf
     # yet a proper policy exists, so J* is finite: the certificate tells the two apart
-    c = robust_certificate(ssp, Expectation())
+    c = robust_certificate(ssp, Expectation(), all_policies=True)
     assert c.finite and not c.all_policies_finite and c.all_policies_bound == np.inf
     assert solve(ssp, CVaR(0.3)).value_at() == pytest.approx(2.0)
 
@@ -111,7 +116,7 @@ def test_nominal_bound_holds_for_expectation(seed):
 @pytest.mark.parametrize("seed", range(4))
 def test_robust_bound_holds(risk, seed):
     ssp = random_ssp(30, 3, 4, seed=seed)
-    c = robust_certificate(ssp, risk)
+    c = robust_certificate(ssp, risk, all_policies=True)
     assert c.finite
     J = solve(ssp, risk).J
     assert J.max() <= c.bound * (1 + 1e-9)
@@ -124,7 +129,7 @@ def test_robust_bound_holds(risk, seed):
 
 def test_robust_bound_reduces_to_nominal_for_expectation():
     ssp = random_ssp(20, 2, 3, seed=4)
-    c = robust_certificate(ssp, Expectation())
+    c = robust_certificate(ssp, Expectation(), all_policies=True)
     b = proposition2_bound(ssp)
     assert c.all_policies_bound == pytest.approx(b.bound)
 
@@ -214,7 +219,7 @@ def _scan_bound(ssp, risk, tau, policy=None):
 def test_early_stop_of_the_bound_scan_gives_the_full_scans_bound(risk, seed):
     """The scan stops once k c_bar exceeds the best bound: no later k can do better."""
     ssp = random_ssp(25, 3, 4, seed=seed)
-    c = robust_certificate(ssp, risk)
+    c = robust_certificate(ssp, risk, method="tau", all_policies=True)
     assert c.finite
     by_policy = _scan_bound(ssp, risk, c.tau, policy=np.where(c.policy >= 0, c.policy, 0))
     expected = min(by_policy, _scan_bound(ssp, risk, c.tau)) if c.all_policies_finite else by_policy
@@ -234,7 +239,7 @@ def _padded_with_missing_actions(seed: int) -> ssprisk.SSP:
 def test_the_bound_scan_over_width_buckets_and_missing_actions_is_the_full_scan(risk, seed):
     ssp = _padded_with_missing_actions(seed)
     assert ssp.atom_buckets is not None and not ssp.available.all()
-    c = robust_certificate(ssp, risk)
+    c = robust_certificate(ssp, risk, method="tau", all_policies=True)
     assert c.finite
     by_policy = _scan_bound(ssp, risk, c.tau, policy=np.where(c.policy >= 0, c.policy, 0))
     expected = min(by_policy, _scan_bound(ssp, risk, c.tau)) if c.all_policies_finite else by_policy
@@ -255,3 +260,85 @@ def test_the_bfs_attractor_of_the_expectation_is_the_layered_one(seed):
                 np.testing.assert_array_equal(a, b)
             np.testing.assert_array_equal(fast.layer_of, general.layer_of)
             np.testing.assert_array_equal(fast.policy, general.policy)
+
+
+# ----------------------------------------------------------------------------- the evaluation bound
+@pytest.mark.parametrize(
+    "risk", [Expectation(), CVaR(0.3), CVaR(0.7), EVaR(0.3), EVaR(0.7), MeanSemideviation(1.0)], ids=lambda r: r.name
+)
+@pytest.mark.parametrize("seed", range(4))
+def test_the_evaluation_bound_lies_between_the_policys_value_and_its_tau_bound(risk, seed):
+    """J* <= J_mu <= bound <= J_mu (1 + BOUND_TOL), with J_mu evaluated independently to 1e-10;
+    the tau-step bound along the same policy bounds J_mu too, so it is never much tighter."""
+    from ssprisk.bounds import BOUND_TOL
+
+    ssp = random_ssp(30, 3, 4, seed=seed)
+    c = robust_certificate(ssp, risk)
+    assert c.finite and c.bound_method == "evaluation"
+    pol = np.where(c.policy >= 0, c.policy, 0)
+    J_mu = evaluate_policy(ssp, risk, pol, tol=1e-10).J.max()
+    assert solve(ssp, risk).J.max() <= J_mu * (1 + 1e-9)
+    assert J_mu * (1 - 1e-9) <= c.bound <= J_mu * (1 + BOUND_TOL) * (1 + 1e-9)
+    tau = robust_certificate(ssp, risk, method="tau")
+    assert tau.bound_method == "tau" and J_mu <= tau.bound * (1 + 1e-9)
+    assert c.bound <= tau.bound * (1 + BOUND_TOL) * (1 + 1e-9)
+
+
+def test_the_evaluation_bound_certifies_a_free_loop():
+    """A zero-cost self-loop on the policy's path: the free-run form of the a-posteriori bound
+    still certifies the policy's value."""
+    # state 0: cost 0, stays w.p. 0.5, else moves to state 1; state 1: cost 1 to the goal (2)
+    P = np.zeros((1, 3, 3))  # P[a, s, s']
+    P[0, 0, :2] = 0.5
+    P[0, 1, 2] = P[0, 2, 2] = 1.0
+    ssp = ssprisk.SSP.from_dense(P, [[0.0], [1.0], [0.0]], goal=2, start=0)
+    for risk in (Expectation(), CVaR(0.7)):
+        c = robust_certificate(ssp, risk)
+        assert c.finite and c.bound_method == "evaluation"
+        assert 1.0 <= c.bound <= 1.0 + 1e-3  # J = 1 at both states, whatever the loop does
+
+
+@pytest.mark.parametrize("delta", [1e-6, 1e-14])
+def test_near_the_limit_of_double_precision_the_smaller_bound_is_taken(delta):
+    """CVaR_eps with eps just above the self-loop's 0.5: J* = 1 / (1 - 0.5 / eps), up to 1e14.
+    At 1e14 round-off lets the evaluation certify only a few percent, and the tau-step bound
+    (tight on this example) is the smaller one."""
+    ssp, risk = one_state_example(), CVaR(0.5 * (1 + delta))
+    exact = risk.eps / (risk.eps - 0.5)  # eps - 0.5 is exact in floating point (Sterbenz)
+    c = robust_certificate(ssp, risk)
+    tau = robust_certificate(ssp, risk, method="tau").bound
+    assert exact * (1 - 1e-9) <= c.bound <= exact * 1.001
+    if delta > 1e-9:
+        assert c.bound_method == "evaluation"
+    else:
+        assert c.bound_method == "tau" and c.bound == tau
+
+
+def test_without_an_evaluation_the_tau_bound_is_used(monkeypatch):
+    ssp = random_ssp(12, 2, 3, seed=2)
+    tau = robust_certificate(ssp, CVaR(0.7), method="tau")
+    monkeypatch.setattr(ssprisk.bounds, "policy_value_bound", lambda *a, **k: (np.inf, np.inf))
+    c = robust_certificate(ssp, CVaR(0.7))
+    assert c.bound_method == "tau" and c.bound == tau.bound and c.u_bar == tau.u_bar
+
+
+def test_policy_value_bound_of_an_improper_policy_is_infinite():
+    from ssprisk.bounds import policy_value_bound
+
+    # action 1 of state 0 loops forever at cost 1
+    succ = np.array([[[2], [0]], [[2], [2]], [[2], [2]]])
+    ssp = ssprisk.SSP(succ, np.ones((3, 2, 1)), [1.0, 1.0, 0.0], goal=2, start=0)
+    assert policy_value_bound(ssp, Expectation(), [0, 0, 0])[0] == pytest.approx(1.0)
+    assert policy_value_bound(ssp, Expectation(), [1, 0, 0]) == (np.inf, np.inf)
+
+
+def test_certificate_options():
+    ssp = random_ssp(12, 2, 3, seed=1)
+    full = robust_certificate(ssp, CVaR(0.7), all_policies=True)
+    assert full.bound == min(robust_certificate(ssp, CVaR(0.7)).bound, full.all_policies_bound)
+    bare, decided = robust_certificate(ssp, CVaR(0.7), bound=False), ssprisk.finite_certificate(ssp, CVaR(0.7))
+    assert bare.bound == np.inf and bare.all_policies_finite is None and bare.bound_method == "none"
+    assert np.array_equal(bare.policy, decided.policy) and np.array_equal(bare.policy, full.policy)
+    assert bare.tau == full.tau and np.isnan(bare.u_bar)
+    with pytest.raises(ValueError, match="method must be one of"):
+        robust_certificate(ssp, CVaR(0.7), method="scan")
