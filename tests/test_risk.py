@@ -465,3 +465,44 @@ def test_bucketed_kernel_equals_the_padded_kernel(risk, seed):
     got, _ = kernel_values(risk, vT, pT, widths)
     assert np.allclose(got, ref, rtol=1e-12, atol=1e-12)
     assert np.allclose(got, risk.value(v, p), rtol=1e-12, atol=1e-12)
+
+
+# ----------------------------------------------------------------------------- CVaR's sorting network
+def _cvar_by_row_sort(v, p, eps):
+    """CVaR row by row: stable sort by decreasing value, then fill p / eps greedily."""
+    out = np.empty(len(v))
+    for i, (vi, pi) in enumerate(zip(v, p, strict=True)):
+        order = np.argsort(-vi, kind="stable")
+        room, total = eps, 0.0
+        for k in order:
+            take = min(pi[k], max(room, 0.0))
+            total += take * vi[k]
+            room -= pi[k]
+        out[i] = total / eps
+    return out
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    K=st.integers(1, 8),
+    n=st.integers(1, 12),
+    eps=st.sampled_from([0.05, 0.3, 0.5, 0.7, 0.99]),
+    seed=st.integers(0, 2**31 - 1),
+)
+def test_cvar_value_by_the_sorting_network_is_the_sorted_fill(K, n, eps, seed):
+    """Batches of up to 8 atoms go through the in-place network; with ties (values from a few
+    integers) and null atoms it must give the plain per-row sorted fill, and leave its input alone."""
+    rng = np.random.default_rng(seed)
+    v = rng.integers(0, 4, (n, K)).astype(float) * 10.0 + (rng.random((n, K)) < 0.5)
+    p = rng.dirichlet(np.ones(K), n)
+    p[rng.random((n, K)) < 0.2] = 0.0
+    p[:, 0] += 1.0 - p.sum(axis=1)  # rows sum to 1 again (atom 0 may become the only one)
+    p = np.clip(p, 0.0, None)
+    p /= p.sum(axis=1, keepdims=True)
+    v0, p0 = v.copy(), p.copy()
+    got = CVaR(eps).value(v, p)
+    np.testing.assert_allclose(got, _cvar_by_row_sort(v, p, eps), rtol=1e-12, atol=1e-12 * v.max())
+    assert np.array_equal(v, v0) and np.array_equal(p, p0)
+    # the Bellman operator's atoms-first hook gives the same values
+    val, _ = CVaR(eps).value_kernel(np.ascontiguousarray(v.T), np.ascontiguousarray(p.T))
+    np.testing.assert_allclose(val, got, rtol=1e-15, atol=0.0)

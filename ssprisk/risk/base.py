@@ -68,7 +68,7 @@ def _prepare(v, p, *, validate: bool = True) -> tuple[np.ndarray, np.ndarray]:
     if v.shape[-1] != p.shape[-1]:
         raise ValueError(f"v and p must have the same last axis (K); got shapes {v.shape} and {p.shape}")
     v, p = np.broadcast_arrays(v, p)
-    if validate:
+    if validate and not _plainly_valid(v, p):
         if not np.all(np.isfinite(p)) or np.any(p < 0):
             raise ValueError("p must contain finite, non-negative probabilities")
         s = p.sum(axis=-1)
@@ -80,6 +80,19 @@ def _prepare(v, p, *, validate: bool = True) -> tuple[np.ndarray, np.ndarray]:
         # values on atoms of probability 0 never matter (and inf * 0 would give NaN)
         v = np.where(p > 0, v, 0.0)
     return v, p
+
+
+def _plainly_valid(v: np.ndarray, p: np.ndarray) -> bool:
+    """Whether every probability is positive, every row sums to 1 and no value is NaN.
+
+    The common case, checked in four passes (a BLAS product for the row sums): then the full
+    checks and the zeroing of values on null atoms have nothing to do.
+    """
+    if p.size == 0:
+        return False
+    K = p.shape[-1]
+    rows = np.ascontiguousarray(p).reshape(-1, K) @ np.ones(K)  # NaN and inf make a row sum fail
+    return bool(p.min() > 0 and np.all(np.abs(rows - 1.0) <= _PROB_TOL) and not np.isnan(v.max()))
 
 
 def check_number(x, owner: str, param: str, *, low: float, high: float, low_open: bool, detail: str = "") -> float:

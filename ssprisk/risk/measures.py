@@ -95,16 +95,14 @@ class CVaR(RiskMeasure):
         # An odd-even transposition sorting network (K rounds of compare-exchanges on whole
         # vectors, atoms first): for the few atoms of a grid world this is several times
         # faster than argsort on short rows. Then fill p/eps greedily, largest values first.
-        vs, ps = list(vT), list(pT)
-        for r in range(K):
-            for i in range(r % 2, K - 1, 2):
-                swap = vs[i] < vs[i + 1]
-                vs[i], vs[i + 1] = np.where(swap, vs[i + 1], vs[i]), np.where(swap, vs[i], vs[i + 1])
-                ps[i], ps[i + 1] = np.where(swap, ps[i + 1], ps[i]), np.where(swap, ps[i], ps[i + 1])
-        before = np.zeros(vT.shape[1:])
-        total = np.zeros(vT.shape[1:])
+        vs, ps = _sorted_descending(vT, pT)
+        shape = vT.shape[1:]
+        before, total, w = np.zeros(shape), np.zeros(shape), np.empty(shape)
         for vk, pk in zip(vs, ps, strict=True):
-            total += np.clip(np.minimum(pk, self.eps - before), 0.0, None) * vk
+            np.subtract(self.eps, before, out=w)
+            np.clip(np.minimum(pk, w, out=w), 0.0, None, out=w)
+            w *= vk
+            total += w
             before += pk
         return total / self.eps, None
 
@@ -122,6 +120,35 @@ class CVaR(RiskMeasure):
 
     def envelope_contains(self, q, p, atol):
         return np.all(q <= p / self.eps + atol, axis=-1)
+
+
+def _sorted_descending(vT: np.ndarray, pT: np.ndarray) -> tuple[list, list]:
+    """The atoms (shape (K, ...) each) sorted by decreasing value, their probabilities alongside.
+
+    An odd-even transposition network of in-place compare-exchanges on whole vectors: the
+    values by ``maximum``/``minimum``, the probabilities swapped through their bit patterns
+    (``a ^= (a ^ b) & mask``), which is exact and about five times cheaper than a masked select.
+    Equal values are never exchanged, so ties keep their order.
+    """
+    K = vT.shape[0]
+    shape = vT.shape[1:]
+    vs = [np.array(x, dtype=np.float64) for x in vT]  # fresh contiguous copies, written in place
+    ps = [np.array(x, dtype=np.float64).view(np.int64) for x in pT]
+    swap, spare = np.empty(shape, bool), np.empty(shape)
+    mask, diff = np.empty(shape, np.int64), np.empty(shape, np.int64)
+    for r in range(K):
+        for i in range(r % 2, K - 1, 2):
+            a, b = vs[i], vs[i + 1]
+            np.less(a, b, out=swap)
+            np.maximum(a, b, out=spare)
+            np.minimum(a, b, out=b)
+            vs[i], spare = spare, a
+            np.negative(swap, out=mask, dtype=np.int64, casting="unsafe")  # all ones where swapping
+            np.bitwise_xor(ps[i], ps[i + 1], out=diff)
+            diff &= mask
+            ps[i] ^= diff
+            ps[i + 1] ^= diff
+    return vs, [x.view(np.float64) for x in ps]
 
 
 class WorstCase(RiskMeasure):
