@@ -195,7 +195,7 @@ def policy_value_bound(
         # make_context's warning about zero-cost traps concerns solving, not this evaluation
         warnings.simplefilter("ignore", ConvergenceWarning)
         ctx = make_context(ssp, risk, check_wellposed=False, on_failure="return")
-        rec = evaluate(ctx, pol, None, tol, _BOUND_MAX_ITER, certified=True)
+        rec = evaluate(ctx, pol, None, tol, _BOUND_MAX_ITER, certified=True, stall=True)
         if rec.status != OPTIMAL:
             return np.inf, np.inf
         J, _, err = certify(ctx, rec.J, pol, optimize=False, tol=tol, proper=proper)

@@ -446,7 +446,7 @@ def evaluate_policy(ssp: SSP, risk: RiskMeasure, policy, *, settings: EvaluateSe
     pol = ssp.check_policy(policy)
     ctx = make_context(ssp, risk, check_wellposed=False, on_failure=s.on_failure, linear_solver=s.linear_solver)
     J0 = None if s.J0 is None else check_values(ssp, s.J0, "J0", nonneg=True)
-    rec = evaluate(ctx, pol, J0, s.tol, s.max_iter, certified=True)
+    rec = evaluate(ctx, pol, J0, s.tol, s.max_iter, certified=True, stall=True)
     if rec.status == OVERFLOW:
         return finish(ctx, rec, "evaluate", s.tol, s.on_failure)
     if rec.status == ILL_POSED:

@@ -266,6 +266,10 @@ def worst_case_solve(
         return None, f"the worst-case linear system is singular ({exc})"
     if not np.all(np.isfinite(x)):
         return None, "overflow: the worst-case linear system's solution exceeds double precision"
+    if x.size and x.min() < -1e-3 * np.abs(x).max():
+        # (I - Q)^-1 >= 0 and the costs are >= 0, so the exact solution is >= 0: negative entries
+        # at the scale of the largest ones are no round-off but a system float64 cannot resolve
+        return None, "the worst-case linear system is singular to working precision (its solution is negative)"
     J = np.zeros(ssp.n_states)
     J[idx] = np.maximum(x, 0.0)  # the exact solution is >= 0; clip round-off
     J[~ctx.finite] = 0.0
@@ -291,20 +295,28 @@ def evaluate(
     n_sweeps: int = 50,
     *,
     certified: bool = False,
+    stall: bool = False,
 ) -> IterationRecord:
     """Exact evaluation of a policy by Newton on its worst-case kernels (see the module docstring).
 
     Stops at the relative residual ``tol``, or (``certified=True``) at the residual that
     certifies a relative error ``tol`` (:meth:`SolveContext.target` with the policy's
     smallest cost). The record's status is ``OPTIMAL``, ``ILL_POSED`` (the policy's value is
-    infinite; ``J`` is None) or ``MAX_ITER``.
+    infinite; ``J`` is None), ``OVERFLOW`` (its values are beyond double precision; ``J`` is
+    None) or ``MAX_ITER``.
+
+    With ``stall=True`` the iteration also ends, with ``OPTIMAL`` and a message saying so, once
+    three steps in a row fail to halve the best residual: at the round-off floor, where a
+    target below what float64 resolves would otherwise cost ``max_iter`` linear solves. The
+    caller must then certify the iterate (:func:`ssprisk.certification.certify` bounds its
+    error whatever the residual).
     """
     ssp = ctx.ssp
     residuals: list[float] = []
     fallbacks = 0
     if J0 is None:
         J, reason = worst_case_solve(ctx, policy, policy_rows(ssp, policy))
-        if J is None and "overflow" in reason:
+        if J is None and "improper" not in reason:  # a proper chain float64 cannot resolve
             return IterationRecord(
                 None, policy, 0, residuals, OVERFLOW, f"the policy's values are beyond double precision ({reason})"
             )
@@ -317,13 +329,18 @@ def evaluate(
     monotone = J0 is None  # Newton from the risk-neutral value increases monotonically to J_mu
     unk = ctx.unknown
     c_mu = float(ssp.step_cost_min[np.flatnonzero(unk), policy[unk]].min()) if unk.any() else np.inf
+    flat = 0  # steps in a row that did not halve the best residual
     for it in range(1, max_iter + 1):
         TJ, q = ctx.policy_values(J, policy, with_q=True)
         res = relative_residual(J, TJ, unk)
+        flat = flat + 1 if residuals and res > 0.5 * min(residuals) else 0
         residuals.append(res)
         thr = ctx.target(tol, TJ, c_mu) if certified else tol
         if res <= thr:
             msg = f"converged in {it} Newton step(s) ({fallbacks} fallback(s))"
+            return IterationRecord(J, policy, it, residuals, OPTIMAL, msg, fallbacks=fallbacks)
+        if stall and flat >= 3:
+            msg = f"stopped at the round-off floor after {it} Newton step(s) (residual {res:.1e})"
             return IterationRecord(J, policy, it, residuals, OPTIMAL, msg, fallbacks=fallbacks)
         Jn, reason = worst_case_solve(ctx, policy, q, x0=J, rtol=forcing(res, thr))
         if Jn is None:

@@ -37,7 +37,7 @@ import itertools
 import numpy as np
 
 from .certification import certify, evaluate_policy, finish
-from .errors import IllPosedError, SolverError
+from .errors import ConvergenceWarning, IllPosedError, SolverError, warn
 from .evaluation import IterationRecord, SolveContext, evaluate, forcing, make_context, worst_case_solve
 from .graph import robust_attractor, shortest_path_policy
 from .mdp import SSP
@@ -409,9 +409,13 @@ def newton(ssp: SSP, risk: RiskMeasure, *, settings: NewtonSettings | None = Non
     else:
         pol = ssp.check_policy(s.policy0)
         rec = evaluate(ctx, pol, None, max(s.tol, 1e-6), 200)
-        if rec.J is None:
+        if rec.status == OVERFLOW:  # the start is only where Newton begins: begin below J* instead
+            warn(f"newton: {rec.message}; starting from J = 0 instead of policy0", ConvergenceWarning)
+            J, pol = np.zeros(ssp.n_states), default_policy0(ctx)
+        elif rec.J is None:
             raise IllPosedError(f"newton: the starting policy has an infinite value: {rec.message}")
-        J = rec.J
+        else:
+            J = rec.J
     rec = _newton_loop(ctx, J, pol, s.tol, s.max_iter, s.n_sweeps)
     stats = {"fallbacks": rec.fallbacks}
     bound, why = None, "stalled" if rec.broke_down else "did not converge"

@@ -341,6 +341,44 @@ def test_nearly_improper_chain_is_certified_only_as_far_as_double_precision_allo
     assert abs(sol.value_at() - exact) <= sol.stats.error_bound * sol.value_at()
 
 
+def success_run(k: int, q: float) -> SSP:
+    """k successes in a row reach the goal: from state i, probability q to i + 1, else back to 0.
+    The expected number of steps from 0 is (1 - q^k) / ((1 - q) q^k)."""
+    P = np.zeros((1, k + 1, k + 1))  # P[a, s, s']
+    for i in range(k):
+        P[0, i, i + 1], P[0, i, 0] = q, 1 - q
+    P[0, k, k] = 1.0
+    return SSP.from_dense(P, np.r_[np.ones(k), 0.0][:, None], goal=k, start=0)
+
+
+@pytest.mark.parametrize(("k", "expected_status"), [(5, status.OPTIMAL_INACCURATE), (8, status.OVERFLOW),
+                                                    (12, status.OVERFLOW)])  # fmt: skip
+def test_evaluating_a_nearly_improper_policy_stops_at_the_round_off_floor(k, expected_status):
+    """Values of 1e10, 1e16 and 1e24 steps: the evaluation cannot reach the certified target, and
+    says so after a few steps (it used to solve the same system 200 times)."""
+    ssp, q = success_run(k, 0.01), 0.01
+    exact = (1 - q**k) / ((1 - q) * q**k)
+    ev = ssprisk.evaluate_policy(ssp, Expectation(), np.zeros(k + 1, int), on_failure="return")
+    assert ev.status == expected_status and ev.n_iter <= 5
+    if expected_status == status.OPTIMAL_INACCURATE:
+        assert abs(ev.value_at() - exact) <= ev.stats.error_bound * ev.value_at()
+
+
+def test_a_starting_policy_beyond_double_precision_is_named_and_newton_starts_below():
+    """One Gauss-Seidel sweep from J = 0 on a 100x100 grid gives a proper policy whose expected
+    cost (1e16 and more) LU cannot resolve: its solution comes out negative. Evaluating it says
+    "beyond double precision"; Newton started from it warns and solves from J = 0 instead."""
+    ssp = ssprisk.RoverGrid(100, 100, seed=1).ssp
+    pol = ssprisk.value_iteration(ssp, Expectation(), gauss_seidel=True, max_iter=1, on_failure="return").policy
+    ev = ssprisk.evaluate_policy(ssp, Expectation(), pol, on_failure="return")
+    assert ev.status == status.OVERFLOW and "double precision" in ev.message and ev.n_iter <= 1
+    pi = ssprisk.policy_iteration(ssp, Expectation(), policy0=pol, on_failure="return")
+    assert pi.status == status.OVERFLOW  # its own start: it says so instead of iterating on garbage
+    with pytest.warns(ssprisk.ConvergenceWarning, match="starting from J = 0"):
+        sol = ssprisk.newton(ssp, Expectation(), policy0=pol)
+    assert sol.converged and sol.value_at() == pytest.approx(solve(ssp, Expectation()).value_at(), rel=1e-9)
+
+
 def test_overflow_is_detected_and_named():
     ssp = one_exit(0.01, cost=1e308)  # J* = 1e310 exceeds double precision
     for method in METHODS:
