@@ -188,7 +188,8 @@ def policy_value_bound(
     >>> round(b, 12), r < 1e-12
     (3.5, True)
     """
-    pol = ssp.check_policy(policy)
+    check_risk(risk)
+    pol = check_ssp(ssp).check_policy(policy)
     if ssp.is_goal.all():
         return 0.0, 0.0
     with warnings.catch_warnings():
