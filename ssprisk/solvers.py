@@ -229,10 +229,16 @@ def _pi_loop(
 ) -> IterationRecord:
     """Policy iteration from ``policy`` (None: the default start).
 
-    The record's status is ``OPTIMAL`` (the residual is below ``tol`` or the policy is stable:
-    the certification decides), ``MAX_ITER``, ``ILL_POSED`` (the starting policy is infinite),
-    or that of an evaluation that broke down, with
-    ``broke_down`` set (the caller finishes with Newton).
+    The record's status is ``OPTIMAL`` (the residual is below ``tol``, the policy is stable,
+    or two improvements in a row lowered no value by more than ``tol`` relative: the
+    certification decides), ``MAX_ITER``, ``ILL_POSED`` (the starting policy is infinite), or
+    that of an evaluation that broke down, with ``broke_down`` set (the caller finishes with
+    Newton).
+
+    Improvements are monotone up to the evaluations' accuracy, so once they gain less than
+    ``tol`` everywhere, further ones only flip between policies whose values agree to that
+    accuracy (on the consensus model coin4 K=4 under CVaR_0.7, values of 1.6e7, gains of
+    4e-10 relative went on for all ``max_iter`` improvements).
     """
     rec = _start(ctx, policy, tol * 1e-2, eval_iter)
     inner, J, policy = rec.n_iter, rec.J, rec.policy.copy()
@@ -240,6 +246,7 @@ def _pi_loop(
         return IterationRecord(None, policy, 0, [], rec.status, rec.message, inner)
     residuals = []
     unk = ctx.unknown
+    idle = 0  # improvements in a row that lowered no value beyond round-off
     for it in range(1, max_iter + 1):
         if rec.status != OPTIMAL:  # an evaluation broke down (e.g. values beyond float precision)
             return IterationRecord(J, policy, it - 1, residuals, rec.status, rec.message, inner, broke_down=True)
@@ -248,14 +255,18 @@ def _pi_loop(
         residuals.append(res)
         ctx.meter.step(res)
         thr = ctx.target(tol, TJ)
-        if res <= thr or np.array_equal(new, policy):
-            msg = f"policy stable after {it} improvement(s)" if res > thr else f"converged after {it} improvement(s)"
-            return IterationRecord(J, policy, it, residuals, OPTIMAL, msg, inner)
+        if res <= thr or np.array_equal(new, policy) or idle >= 2:
+            how = "converged" if res <= thr else "policy stable" if idle < 2 else "no improvement beyond round-off"
+            return IterationRecord(J, policy, it, residuals, OPTIMAL, f"{how} after {it} improvement(s)", inner)
         policy = new
         rec = evaluate(ctx, policy, J, tol * 1e-2, eval_iter)
         inner += rec.n_iter
         if rec.J is None:  # cannot happen for an improvement of a finite policy; be loud
             raise SolverError(f"policy iteration produced a policy with infinite value: {rec.message}")
+        # the largest relative gain of any state: below tol twice in a row, the policies flip
+        # between values that agree to tol (evaluation round-off), and certification decides
+        gain = (J - rec.J)[unk] / np.maximum(np.abs(J[unk]), np.finfo(float).tiny)
+        idle = idle + 1 if gain.size == 0 or float(gain.max()) <= tol else 0
         J = rec.J
     msg = f"policy iteration did not converge in {max_iter} improvements"
     return IterationRecord(J, policy, max_iter, residuals, MAX_ITER, msg, inner)

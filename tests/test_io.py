@@ -152,3 +152,22 @@ def test_drn_export_is_read_back_by_storm_with_the_same_values(name, tmp_path):
     ours = solve(ssp, Expectation(), on_failure="return").J  # maze has zero costs: certified by the free-run bound
     again = solve(back, Expectation(), on_failure="return").J
     assert np.allclose(ours, ref, rtol=1e-9, atol=0) and np.allclose(again, ours, rtol=1e-12, atol=0)
+
+
+def test_consensus_coin4_policy_iteration_stops_when_improvements_gain_nothing():
+    """coin4 with K=4 (43,136 states) under CVaR_0.7: values of 1.55e7. Policy improvements
+    end up flipping between policies whose values agree to 4e-10 relative (the evaluations'
+    accuracy) and used to run all 200 improvements into 'max_iter' (about 12 s). Now the
+    iteration stops, and certification gives 'optimal_inaccurate' with a bound. The bound is
+    checked against Newton's answer (an independent run) and the robust certificate's bound."""
+    ssp = from_prism(Path(__file__).parent / "data" / "consensus_coin4.nm", constants="K=4", target="finished")
+    assert ssp.n_states == 43136
+    sols = {m: solve(ssp, CVaR(0.7), method=m, on_failure="return") for m in ("pi", "newton")}
+    for sol in sols.values():
+        assert sol.status == status.OPTIMAL_INACCURATE and sol.stats.error_bound < 1e-2
+    pi, nt = sols["pi"], sols["newton"]
+    assert pi.n_iter < 50 and "no improvement beyond round-off" in pi.message
+    gap = np.abs(pi.J - nt.J)[~ssp.is_goal]
+    assert np.all(gap <= (pi.stats.error_bound + nt.stats.error_bound) * np.maximum(pi.J, nt.J)[~ssp.is_goal])
+    cert = ssprisk.robust_certificate(ssp, CVaR(0.7))
+    assert cert.bound >= pi.J.max() * (1 - pi.stats.error_bound)
