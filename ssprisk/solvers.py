@@ -53,6 +53,9 @@ __all__ = ["value_iteration", "policy_iteration", "newton", "brute_force", "defa
 _NONMONOTONE_STEPS = 10
 # Newton hands over to policy iteration after this many rejected steps in a row.
 _STALL_REJECTIONS = 3
+# A relative Bellman residual this small, not halved in three steps, is round-off: float64
+# evaluates the operator to about K eps relative
+_FLOOR = 1e-13
 
 
 def _bellman(ctx: SolveContext, J: np.ndarray, current: np.ndarray | None = None):
@@ -336,13 +339,19 @@ def _newton_loop(ctx: SolveContext, J: np.ndarray, pol: np.ndarray, tol: float, 
     TJ, pol = _bellman(ctx, J, current=pol)
     res = relative_residual(J, TJ, unk)
     best, budget, rejected = res, _NONMONOTONE_STEPS, 0
-    best_pol = pol
+    best_pol, flat = pol, 0
     for it in range(1, max_iter + 1):
+        flat = flat + 1 if residuals and res > 0.5 * min(residuals) else 0
         residuals.append(res)
         ctx.meter.step(res)
         thr = ctx.target(tol, TJ)
         if res <= thr:
             msg = f"converged in {it - 1} Newton step(s), {fallbacks} fallback(s)"
+            return IterationRecord(J, pol, it - 1, residuals, OPTIMAL, msg, fallbacks=fallbacks)
+        if flat >= 3 and res <= _FLOOR:
+            # at the round-off floor: a target below what float64 resolves (values of 1e7 and
+            # more) is never reached; certification bounds this iterate instead
+            msg = f"at the round-off floor after {it - 1} Newton step(s) (residual {res:.1e}), {fallbacks} fallback(s)"
             return IterationRecord(J, pol, it - 1, residuals, OPTIMAL, msg, fallbacks=fallbacks)
         if rejected >= _STALL_REJECTIONS or not np.isfinite(res):
             msg = f"stalled after {it - 1} Newton step(s): {rejected} rejected steps in a row (residual {res:.1e})"

@@ -603,3 +603,17 @@ def test_properness_of_a_policy_under_e_is_reachability_in_its_graph(seed):
         assert (J is not None) == expected
         seen.add(expected)
     assert seen == {True, False}  # both verdicts occur
+
+
+def test_newton_stops_at_the_round_off_floor_and_agrees_with_pi_within_the_bounds():
+    """Table 1's 10x20 EVaR_0.3 row (values 6.4e7): the certified target (about 8e-17 relative)
+    lies below float64's residual floor. Newton used to take 20 more steps there; now it stops
+    after three steps without progress, and certification decides (optimal_inaccurate, bound
+    about 1e-7), as policy iteration does on its own."""
+    ssp = paper_grid(10, 20).ssp
+    nt = solve(ssp, EVaR(0.3), method="newton", on_failure="return")
+    pi = solve(ssp, EVaR(0.3), method="pi", on_failure="return")
+    assert "round-off floor" in nt.message and nt.n_iter <= 16
+    for sol in (nt, pi):
+        assert sol.status == status.OPTIMAL_INACCURATE and sol.stats.error_bound < 1e-6
+    assert abs(nt.value_at() - pi.value_at()) <= (nt.stats.error_bound + pi.stats.error_bound) * pi.value_at()
