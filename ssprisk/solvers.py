@@ -249,7 +249,7 @@ def _pi_loop(
         return IterationRecord(None, policy, 0, [], rec.status, rec.message, inner)
     residuals = []
     unk = ctx.unknown
-    idle = 0  # improvements in a row that lowered no value beyond round-off
+    idle = 0  # improvements in a row that lowered no value by more than tol relative
     for it in range(1, max_iter + 1):
         if rec.status != OPTIMAL:  # an evaluation broke down (e.g. values beyond float precision)
             return IterationRecord(J, policy, it - 1, residuals, rec.status, rec.message, inner, broke_down=True)
@@ -259,7 +259,7 @@ def _pi_loop(
         ctx.meter.step(res)
         thr = ctx.target(tol, TJ)
         if res <= thr or np.array_equal(new, policy) or idle >= 2:
-            how = "converged" if res <= thr else "policy stable" if idle < 2 else "no improvement beyond round-off"
+            how = "converged" if res <= thr else "policy stable" if idle < 2 else "improvements below tol"
             return IterationRecord(J, policy, it, residuals, OPTIMAL, f"{how} after {it} improvement(s)", inner)
         policy = new
         rec = evaluate(ctx, policy, J, tol * 1e-2, eval_iter)

@@ -166,7 +166,7 @@ def test_consensus_coin4_policy_iteration_stops_when_improvements_gain_nothing()
     for sol in sols.values():
         assert sol.status == status.OPTIMAL_INACCURATE and sol.stats.error_bound < 1e-2
     pi, nt = sols["pi"], sols["newton"]
-    assert pi.n_iter < 50 and "no improvement beyond round-off" in pi.message
+    assert pi.n_iter < 50 and "improvements below tol" in pi.message
     gap = np.abs(pi.J - nt.J)[~ssp.is_goal]
     assert np.all(gap <= (pi.stats.error_bound + nt.stats.error_bound) * np.maximum(pi.J, nt.J)[~ssp.is_goal])
     cert = ssprisk.robust_certificate(ssp, CVaR(0.7))
