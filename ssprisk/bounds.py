@@ -117,7 +117,7 @@ def robust_certificate(
     """
     if method not in _METHODS:
         raise ValueError(f"method must be one of {_METHODS}, got {method!r}")
-    cert = finite_certificate(check_ssp(ssp), check_risk(risk))
+    cert = finite_certificate(ssp, risk)  # validates both
     if not bound:
         return cert
     b, b_all, u_bar, how = np.inf, None, np.nan, "none"

@@ -124,8 +124,7 @@ class SSP(AtomViews):
         self, succ, prob, cost, goal, start, *, available=None, outcome_cost=None, state_labels=None,
         action_labels=None, storage="auto",
     ):  # fmt: skip
-        if storage not in STORAGES:
-            raise ValueError(f"storage must be one of {STORAGES}, got {storage!r}")
+        _check_storage(storage)
         succ, prob, cost, available = mask_unavailable(succ, prob, cost, available)
         succ, prob = check_kernel(succ, prob)
         S, A, _ = succ.shape
@@ -133,11 +132,9 @@ class SSP(AtomViews):
         tcost = check_outcome_costs(outcome_cost, succ.shape, available)
         if available is not None:
             cost = np.where(available, cost, 0.0)
-        goals = as_goal_array(goal, S)
+        goals, is_goal = _goal_mask(goal, S)
         start = as_state(start, S, "start state")
         succ, prob, tcost = canonicalize(succ.astype(np.int64), prob, S, tcost)
-        is_goal = np.zeros(S, dtype=bool)
-        is_goal[goals] = True
         check_goals(succ, prob, cost if tcost is None else cost + tcost.max(axis=-1), goals, is_goal)
         cost = np.ascontiguousarray(cost)
         avail = np.ones((S, A), dtype=bool) if available is None else np.ascontiguousarray(available)
@@ -190,13 +187,10 @@ class SSP(AtomViews):
         >>> ssp.available.tolist(), ssprisk.solve(ssp, "e").value_at()
         ([[True, True], [True, False]], 2.0)
         """
-        if storage not in STORAGES:
-            raise ValueError(f"storage must be one of {STORAGES}, got {storage!r}")
+        _check_storage(storage)
         k = canonical_csr(indptr, indices, data, cost, groups, outcome_cost)
         S, A, K = k["shape"]
-        goals = as_goal_array(goal, S)
-        is_goal = np.zeros(S, dtype=bool)
-        is_goal[goals] = True
+        goals, is_goal = _goal_mask(goal, S)
         check_goals_csr(k, goals, is_goal)
         widths = np.diff(k["indptr"]).astype(np.int32).reshape(S, A)
         atoms = RaggedAtoms.of(k["indptr"], k["succ"], k["prob"], k["tcost"], A, K)
@@ -484,6 +478,19 @@ class SSP(AtomViews):
             f"SSP(n_states={self.n_states}, n_actions={self.n_actions}, K={self.n_successors}, "
             f"goal={g}, start={self.start}, max_cost={self.max_cost:g})"
         )
+
+
+def _check_storage(storage) -> None:
+    if storage not in STORAGES:
+        raise ValueError(f"storage must be one of {STORAGES}, got {storage!r}")
+
+
+def _goal_mask(goal, S: int) -> tuple[np.ndarray, np.ndarray]:
+    """The validated goal states and their mask of shape (S,)."""
+    goals = as_goal_array(goal, S)
+    is_goal = np.zeros(S, dtype=bool)
+    is_goal[goals] = True
+    return goals, is_goal
 
 
 def _is_ragged(storage: str, widths: np.ndarray, K: int) -> bool:
