@@ -37,7 +37,7 @@ import itertools
 import numpy as np
 
 from .certification import certify, evaluate_policy, finish
-from .errors import ConvergenceWarning, IllPosedError, SolverError, warn
+from .errors import ConvergenceWarning, IllPosedError, warn
 from .evaluation import IterationRecord, SolveContext, evaluate, forcing, make_context, worst_case_solve
 from .graph import robust_attractor, shortest_path_policy
 from .mdp import SSP
@@ -261,11 +261,14 @@ def _pi_loop(
         if res <= thr or np.array_equal(new, policy) or idle >= 2:
             how = "converged" if res <= thr else "policy stable" if idle < 2 else "improvements below tol"
             return IterationRecord(J, policy, it, residuals, OPTIMAL, f"{how} after {it} improvement(s)", inner)
-        policy = new
-        rec = evaluate(ctx, policy, J, tol * 1e-2, eval_iter)
+        rec = evaluate(ctx, new, J, tol * 1e-2, eval_iter)
         inner += rec.n_iter
-        if rec.J is None:  # cannot happen for an improvement of a finite policy; be loud
-            raise SolverError(f"policy iteration produced a policy with infinite value: {rec.message}")
+        if rec.J is None:
+            # An improvement of a finite policy is finite, but its values can lie beyond what
+            # float64 resolves (a worst-case system singular to working precision): report
+            # that with the last policy that was evaluated, never raise.
+            return IterationRecord(J, policy, it, residuals, rec.status, rec.message, inner, broke_down=True)
+        policy = new
         # the largest relative gain of any state: below tol twice in a row, the policies flip
         # between values that agree to tol (evaluation round-off), and certification decides
         gain = (J - rec.J)[unk] / np.maximum(np.abs(J[unk]), np.finfo(float).tiny)
