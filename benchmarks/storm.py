@@ -172,7 +172,7 @@ def storm_time(source: dict, method: str, repeat: int, timeout: float, tmp: Path
 def compare(name: str, family: str, source: dict, ssp, constants: str, args, tmp: Path) -> dict:
     t_ours, sol = timed(lambda: solve(ssp, Expectation(), on_failure="return"), args.repeat)
     row = {"model": name, "family": family, "constants": constants, "states": ssp.n_states,
-           "transitions": int((ssp.prob > 0).sum()), "ours": t_ours, "status": sol.status}  # fmt: skip
+           "transitions": ssp.positive_atoms()[0].size, "ours": t_ours, "status": sol.status}  # fmt: skip
     ref = None
     for method in STORM_METHODS:
         row[method], values = storm_time(source, method, args.repeat, args.timeout, tmp)

@@ -136,8 +136,11 @@ class PaddedAtoms:
         held = [self.succ, self.prob, self.tcost, *(self._first or ())]
         return sum(a.nbytes for a in held if a is not None)
 
-    def padded(self) -> list:
-        """``[succ, prob, tcost]`` of shape (S, A, K) (``tcost`` None without outcome costs)."""
+    def padded(self, parts: tuple = (0, 1, 2)) -> list:
+        """``[succ, prob, tcost]`` of shape (S, A, K) (``tcost`` None without outcome costs).
+
+        All three are stored, so ``parts`` (which :class:`RaggedAtoms` builds) is ignored.
+        """
         return [self.succ, self.prob, self.tcost]
 
     def first(self) -> list:
@@ -221,9 +224,10 @@ class RaggedAtoms:
         outcome costs): the first ``w`` slots of each pair as the padded layout holds them."""
         return self._scatter(pairs, w, rows_first=False)
 
-    def _scatter(self, pairs, w: int, rows_first: bool) -> list:
+    def _scatter(self, pairs, w: int, rows_first: bool, parts: tuple = (0, 1, 2)) -> list:
         """The padding first (own state, probability 0), then each pair's real slots written in:
-        a fill of the output plus work in proportion to the transitions."""
+        a fill of the output plus work in proportion to the transitions. Only the arrays
+        listed in ``parts`` (0 succ, 1 prob, 2 tcost) are built; the others are None."""
         pairs = np.asarray(pairs, dtype=np.int64)
         n = pairs.size
         start = self.indptr[pairs]
@@ -234,19 +238,23 @@ class RaggedAtoms:
         at = (col, k) if rows_first else (k, col)
         own = (pairs // self.n_actions).astype(self.succ.dtype)
         shape = (n, w) if rows_first else (w, n)
-        out = [np.array(np.broadcast_to(own[:, None] if rows_first else own, shape))]
-        out += [None if a is None else np.zeros(shape) for a in (self.prob, self.tcost)]
+        out = [np.array(np.broadcast_to(own[:, None] if rows_first else own, shape)) if 0 in parts else None]
+        out += [None if a is None or i not in parts else np.zeros(shape) for i, a in ((1, self.prob), (2, self.tcost))]
         for o, a in zip(out, (self.succ, self.prob, self.tcost), strict=True):
             if o is not None:
                 o[at] = a[src]
         return out
 
-    def padded(self) -> list:
-        """``[succ, prob, tcost]`` as the padded layout of width ``K``, (S, A, K), built anew."""
+    def padded(self, parts: tuple = (0, 1, 2)) -> list:
+        """``[succ, prob, tcost]`` as the padded layout of width ``K``, (S, A, K), built anew.
+
+        Only the arrays listed in ``parts`` (0 succ, 1 prob, 2 tcost) are built, the others
+        are None: ``SSP.succ`` on a ragged model does not also pay for ``prob``.
+        """
         S = (self.indptr.size - 1) // self.n_actions
         out = [
             None if a is None else a.reshape(S, self.n_actions, self.K)
-            for a in self.rows(np.arange(S * self.n_actions), self.K)
+            for a in self._scatter(np.arange(S * self.n_actions), self.K, rows_first=True, parts=parts)
         ]
         for a in out:
             if a is not None:

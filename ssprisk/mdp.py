@@ -309,12 +309,12 @@ class SSP(AtomViews):
     @property
     def succ(self) -> np.ndarray:
         """Successor indices, ndarray of shape (S, A, K) (built on each access when ragged)."""
-        return self._atoms.padded()[0]
+        return self._atoms.padded(parts=(0,))[0]
 
     @property
     def prob(self) -> np.ndarray:
         """Successor probabilities, ndarray of shape (S, A, K) (built on each access when ragged)."""
-        return self._atoms.padded()[1]
+        return self._atoms.padded(parts=(1,))[1]
 
     @property
     def cost(self) -> np.ndarray:
@@ -355,7 +355,7 @@ class SSP(AtomViews):
         J(\cdot))`; with costs per (s, a) only, translation invariance gives back the paper's
         :math:`c(s, a) + \rho_{s,a}(J)`.
         """
-        return self._atoms.padded()[2] if self._has_tcost else None
+        return self._atoms.padded(parts=(2,))[2] if self._has_tcost else None
 
     @property
     def outcome_cost_first(self) -> np.ndarray | None:

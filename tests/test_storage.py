@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 
 import ssprisk
 from ssprisk import SSP
-from ssprisk.atoms import worth_bucketing
+from ssprisk.atoms import RaggedAtoms, worth_bucketing
 from ssprisk.graph import robust_attractor, shortest_path_policy, zero_cost_trap
 from ssprisk.linalg import edge_system, restricted_system
 from ssprisk.operators import block_edges, policy_rows, q_values, risk_values
@@ -193,6 +193,24 @@ def test_ragged_memory_is_proportional_to_the_transitions():
     csr_bytes = 2 * (csr.data.nbytes + csr.indices.nbytes + csr.indptr.nbytes)
     assert ssp.nbytes <= 3 * csr_bytes
     assert csma_like(storage="padded").nbytes > 10 * csr_bytes
+
+
+@pytest.mark.parametrize("outcome", [False, True])
+def test_ragged_padded_views_build_only_the_parts_asked_for(outcome):
+    """``RaggedAtoms.padded(parts)`` gives the full view's arrays for the parts asked for and
+    None for the others, so ``SSP.succ`` does not also build ``prob`` and ``outcome_cost``."""
+    padded, ragged = pair(11, outcome=outcome)
+    widths = (padded.prob > 0).sum(axis=-1)  # canonical rows: the positive slots come first
+    atoms = RaggedAtoms.from_padded(padded.succ, padded.prob, padded.outcome_cost, widths)
+    full = atoms.padded()
+    same(full[0], padded.succ)
+    for i in range(3):
+        part = atoms.padded(parts=(i,))
+        same(part[i], full[i])
+        assert all(part[j] is None for j in range(3) if j != i)
+    same(ragged.succ, padded.succ)
+    same(ragged.prob, padded.prob)
+    same(ragged.outcome_cost, padded.outcome_cost)
 
 
 def test_ragged_ssp_pickles_and_simulates():
