@@ -155,6 +155,32 @@ def test_evar_matches_minimize_scalar():
         np.testing.assert_allclose(ours, ref, rtol=1e-7, atol=1e-9)
 
 
+@pytest.mark.parametrize("eps", [0.3, 0.5, 0.7, 0.95])
+def test_evar_root_is_a_newton_fixed_point(eps):
+    """The root z* that EVaR's worst-case hook returns solves KL(q_z || p) = ln(1/eps) to
+    round-off: one more Newton step on log z, computed here independently in float64, moves
+    it by at most 1e-11 (so the early stop of its batched Newton iteration loses nothing),
+    cold and warm started."""
+    rng = np.random.default_rng(int(eps * 100))
+    v0 = rng.random((20000, 5))
+    p0 = rng.dirichlet(np.ones(5), size=20000) * 0.995 + 0.001  # no near-null atoms
+    for warm in (None, "warm"):
+        v, p = v0, p0
+        hint = None if warm is None else EVaR(eps).worst_case_kernel(v * 0.97, p)[2]
+        _, q, z = EVaR(eps).worst_case_kernel(v, p, hint)
+        inner = np.isfinite(z)  # NaN: the maximal atom carries at least eps (value = max)
+        assert inner.sum() >= 2000
+        v, p, q, z = v[inner], p[inner], q[inner], z[inner]
+        y = v - v.max(axis=1, keepdims=True)
+        w = p * np.exp(z[:, None] * y)
+        Z = w.sum(axis=1)
+        m = (w * y).sum(axis=1) / Z
+        var = (w * y * y).sum(axis=1) / Z - m * m
+        g = z * m - np.log(Z) - np.log(1 / eps)  # KL(q_z || p) - ln(1/eps)
+        assert np.abs(g / (z * z * var)).max() <= 1e-11
+        np.testing.assert_allclose(q, w / Z[:, None], rtol=1e-12, atol=0)
+
+
 def test_evar_large_values_do_not_overflow():
     v = np.array([0.0, 5e5, 1e6])
     p = np.array([0.5, 0.3, 0.2])

@@ -200,6 +200,7 @@ class EVaR(RiskMeasure):
         ya, pa, logt = y, p, logt_all.copy()
         lo = np.full(n, -60.0)
         hi = np.full(n, 80.0)
+        prev = np.full(n, np.nan)  # the last Newton step of each column (NaN: none yet)
         for _ in range(self.max_iter):
             t = np.exp(logt)
             # y <= 0 and t > 0, so p e^{t y} <= p: no overflow.
@@ -214,18 +215,27 @@ class EVaR(RiskMeasure):
             dg = t * t * var  # d KL / d log t
             with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
                 new = logt - g / dg
+            newton = np.isfinite(new) & (new < hi) & (new > lo)
             # A Newton step that leaves the bracket goes halfway to the violated end instead
             # (bisection of the whole initial bracket would need ~50 steps).
             new = np.where(np.isfinite(new), new, 0.5 * (lo + hi))
             new = np.where(new >= hi, 0.5 * (logt + hi), np.where(new <= lo, 0.5 * (logt + lo), new))
-            # |g| tiny: the value (stationary in t) is already exact to round-off
-            done = (np.abs(new - logt) <= self.rtol) | (np.abs(g) <= 1e-15 * target) | (hi - lo <= self.rtol)
+            step = np.abs(new - logt)
+            # Two Newton steps in the quadratic regime (d0 <= 1e-3, d <= 1e-3 d0): the error left
+            # after the second is about C d^2 with C ~ d / d0^2, so 10 d^3 / d0^2 <= rtol settles
+            # it a step early (an estimate from a first step outside that regime can be far off).
+            # |g| tiny: the value (stationary in t) is already exact to round-off.
+            with np.errstate(invalid="ignore"):  # prev is NaN after a bisection step
+                settled = newton & (prev <= 1e-3) & (step <= 1e-3 * prev) & (10.0 * step**3 <= self.rtol * prev**2)
+            done = (step <= self.rtol) | settled | (np.abs(g) <= 1e-15 * target) | (hi - lo <= self.rtol)
+            prev = np.where(newton, step, np.nan)
             logt_all[cols] = new
             if done.all():
                 break
             if done.any():
                 keep = ~done
                 cols, ya, pa, logt, lo, hi = cols[keep], ya[:, keep], pa[:, keep], new[keep], lo[keep], hi[keep]
+                prev = prev[keep]
             else:
                 logt = new
         return np.exp(logt_all)
