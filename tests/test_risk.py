@@ -181,6 +181,36 @@ def test_evar_root_is_a_newton_fixed_point(eps):
         np.testing.assert_allclose(q, w / Z[:, None], rtol=1e-12, atol=0)
 
 
+def test_evar_root_caught_in_a_newton_two_cycle():
+    """KL(q_z || p) is convex-concave in log z, and on this distribution (one of 10^6 random
+    ones) Newton's iteration on log z cycles between two points: it used to for all 200
+    steps, and EVaR_0.3 came out 9.95, above the largest value 7.90. Checked against the 1-D
+    minimization of the objective, the maximum, and monotonicity in eps."""
+    v = np.array([3.2711741597980466, -6.138727925181965, 4.701611930365564, 7.8963943492797455, -17.481006769636146])
+    p = np.array(
+        [0.14710057199720228, 0.13604332277281977, 0.23526838311358847, 0.23631853070058173, 0.24526919141580789]
+    )
+    p = p / p.sum()
+    eps = [0.2, 0.25, 0.3, 0.35, 0.5, 0.7]
+    ours = np.array([EVaR(e).value(v, p) for e in eps])
+    ref = np.array([evar_1d(v, p, e) for e in eps])
+    np.testing.assert_allclose(ours, ref, rtol=1e-9)
+    assert np.all(ours <= v.max()) and np.all(np.diff(ours) <= 0)
+
+
+@pytest.mark.parametrize("eps", [0.3, 0.7])
+def test_evar_roots_left_by_max_iter_are_finished_by_bisection(eps):
+    """With max_iter=2 almost every root is left to the bisection after the Newton steps:
+    the values, worst-case kernels and roots agree with the default iteration's."""
+    rng = np.random.default_rng(11)
+    v, p = random_dists(rng, 3000, 5)
+    val, q, z = EVaR(eps).worst_case_kernel(v, p)
+    val2, q2, z2 = EVaR(eps, max_iter=2).worst_case_kernel(v, p)
+    np.testing.assert_allclose(val2, val, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(q2, q, rtol=1e-10, atol=1e-13)
+    np.testing.assert_allclose(z2, z, rtol=1e-11, equal_nan=True)
+
+
 def test_evar_large_values_do_not_overflow():
     v = np.array([0.0, 5e5, 1e6])
     p = np.array([0.5, 0.3, 0.2])

@@ -166,15 +166,31 @@ class EVaR(RiskMeasure):
     def _log_mgf(self, t: np.ndarray, y: np.ndarray, p: np.ndarray, logp: np.ndarray) -> np.ndarray:
         # For small t, log1p(E_p expm1(t y)) keeps full relative accuracy; for large t the
         # log-domain sum does (the log1p form would round to log(0)).
+        # Each column takes one of the two forms, so each exponential is computed once.
         small = t < 1.0
-        out = self._log_tilt(t, y, logp)[0]
-        if small.any():
-            ts = t[small]
-            out[small] = np.log1p((p[:, small] * np.expm1(ts * y[:, small])).sum(axis=0))
+        if not small.any():
+            return self._log_tilt(t, y, logp)[0]
+        out = np.empty_like(t)
+        out[small] = np.log1p((p[:, small] * np.expm1(t[small] * y[:, small])).sum(axis=0))
+        large = ~small
+        if large.any():
+            out[large] = self._log_tilt(t[large], y[:, large], logp[:, large])[0]
         return out
 
     def _objective(self, t, y, p, logp):
         return (self._log_mgf(t, y, p, logp) - math.log(self.eps)) / t
+
+    @staticmethod
+    def _kl_gap(logt, y, p, target):
+        """KL(q_t || p) - ln(1/eps) and its derivative in log t, per column of (K, n) arrays."""
+        t = np.exp(logt)
+        # y <= 0 and t > 0, so p e^{t y} <= p: no overflow.
+        w = p * np.exp(t * y)
+        Z = w.sum(axis=0)
+        wy = w * y
+        m = wy.sum(axis=0) / Z
+        var = np.maximum((wy * y).sum(axis=0) / Z - m * m, 0.0)
+        return t * m - np.log(Z) - target, t * t * var
 
     def _root(self, y, p, t0=None):
         """Solve KL(q_t || p) = ln(1/eps) for t > 0, batched, by safeguarded Newton on log t.
@@ -182,7 +198,10 @@ class EVaR(RiskMeasure):
         ``y`` and ``p`` have the atoms-first shape (K, n); returns t of shape (n,). ``t0``
         (shape (n,), NaN: none) is a warm start from an earlier, nearby problem. KL is
         increasing in t, so each iterate also tightens a bisection bracket; a Newton step
-        that leaves the bracket is replaced by a step halfway to the bracket's end.
+        that leaves the bracket is replaced by a step halfway to the bracket's end, and one
+        that is caught in a 2-cycle (KL is convex-concave in log t: two steps in a row that
+        flip direction without halving) by the bracket's midpoint. Columns left after
+        ``max_iter`` steps are finished by bisection, so every root is found to ``rtol``.
         Converged columns are dropped from the working arrays, so the cost is dominated by
         the first few full iterations.
         """
@@ -200,19 +219,12 @@ class EVaR(RiskMeasure):
         ya, pa, logt = y, p, logt_all.copy()
         lo = np.full(n, -60.0)
         hi = np.full(n, 80.0)
-        prev = np.full(n, np.nan)  # the last Newton step of each column (NaN: none yet)
-        for _ in range(self.max_iter):
-            t = np.exp(logt)
-            # y <= 0 and t > 0, so p e^{t y} <= p: no overflow.
-            w = pa * np.exp(t * ya)
-            Z = w.sum(axis=0)
-            wy = w * ya
-            m = wy.sum(axis=0) / Z
-            var = np.maximum((wy * ya).sum(axis=0) / Z - m * m, 0.0)
-            g = t * m - np.log(Z) - target  # KL(q_t || p) - ln(1/eps)
+        prev = np.full(n, np.nan)  # the last Newton step of each column, signed (NaN: none)
+        flips = np.zeros(n, dtype=np.int64)
+        for it in range(self.max_iter):
+            g, dg = self._kl_gap(logt, ya, pa, target)
             lo = np.where(g < 0, logt, lo)
             hi = np.where(g > 0, logt, hi)
-            dg = t * t * var  # d KL / d log t
             with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
                 new = logt - g / dg
             newton = np.isfinite(new) & (new < hi) & (new > lo)
@@ -220,25 +232,50 @@ class EVaR(RiskMeasure):
             # (bisection of the whole initial bracket would need ~50 steps).
             new = np.where(np.isfinite(new), new, 0.5 * (lo + hi))
             new = np.where(new >= hi, 0.5 * (logt + hi), np.where(new <= lo, 0.5 * (logt + lo), new))
+            if it >= 8:  # few columns are left by now: look for 2-cycles (p = (.15, .14, .24,
+                # .24, .25), v = (3.3, -6.1, 4.7, 7.9, -17.5), eps = 0.3 cycled for 200 steps)
+                d = new - logt
+                with np.errstate(invalid="ignore"):
+                    flip = newton & (d * prev < 0) & (np.abs(d) > 0.5 * np.abs(prev))
+                flips = np.where(flip, flips + 1, 0)
+                cycle = flips >= 2
+                new = np.where(cycle, 0.5 * (lo + hi), new)
+                newton &= ~cycle
+                flips[cycle] = 0
             step = np.abs(new - logt)
             # Two Newton steps in the quadratic regime (d0 <= 1e-3, d <= 1e-3 d0): the error left
             # after the second is about C d^2 with C ~ d / d0^2, so 10 d^3 / d0^2 <= rtol settles
             # it a step early (an estimate from a first step outside that regime can be far off).
             # |g| tiny: the value (stationary in t) is already exact to round-off.
             with np.errstate(invalid="ignore"):  # prev is NaN after a bisection step
-                settled = newton & (prev <= 1e-3) & (step <= 1e-3 * prev) & (10.0 * step**3 <= self.rtol * prev**2)
+                d0 = np.abs(prev)
+                settled = newton & (d0 <= 1e-3) & (step <= 1e-3 * d0) & (10.0 * step**3 <= self.rtol * d0**2)
             done = (step <= self.rtol) | settled | (np.abs(g) <= 1e-15 * target) | (hi - lo <= self.rtol)
-            prev = np.where(newton, step, np.nan)
+            prev = np.where(newton, new - logt, np.nan)
             logt_all[cols] = new
             if done.all():
-                break
-            if done.any():
-                keep = ~done
-                cols, ya, pa, logt, lo, hi = cols[keep], ya[:, keep], pa[:, keep], new[keep], lo[keep], hi[keep]
-                prev = prev[keep]
-            else:
-                logt = new
+                return np.exp(logt_all)
+            keep = ~done
+            cols, ya, pa, logt, lo, hi = cols[keep], ya[:, keep], pa[:, keep], new[keep], lo[keep], hi[keep]
+            prev, flips = prev[keep], flips[keep]
+        logt_all[cols] = self._bisect(ya, pa, lo, hi, target)
         return np.exp(logt_all)
+
+    def _bisect(self, y, p, lo, hi, target):
+        """The roots in log t by bisection of the brackets [lo, hi] (KL is increasing in t).
+
+        200 halvings take a bracket of width 140 below any float spacing; ``rtol`` stops earlier.
+        """
+        for _ in range(200):
+            mid = 0.5 * (lo + hi)
+            if np.all(hi - lo <= self.rtol):
+                break
+            g, _ = self._kl_gap(mid, y, p, target)
+            lo = np.where(g < 0, mid, lo)
+            hi = np.where(g > 0, mid, hi)
+            exact = g == 0
+            lo[exact] = hi[exact] = mid[exact]
+        return mid
 
     def envelope_contains(self, q, p, atol):
         with np.errstate(divide="ignore", invalid="ignore"):
