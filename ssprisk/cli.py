@@ -173,8 +173,8 @@ def _demo(args) -> int:
     print(f"Proposition 2 bound: {proposition2_bound(ssp).bound:g}")
     for risk in (Expectation(), CVaR(0.7), EVaR(0.7), CVaR(0.5)):
         cert = robust_certificate(ssp, risk)
-        try:
-            val = f"{solve(ssp, risk).value_at():.6g}"
+        try:  # the solve reuses the certificate rather than deciding finiteness again
+            val = f"{solve(ssp, risk, certificate=cert).value_at():.6g}"
         except IllPosedError:
             val = "inf"
         print(f"  {risk.name:<9} J*(s0) = {val:<10} robust bound = {cert.bound:g}")
