@@ -166,15 +166,11 @@ class EVaR(RiskMeasure):
     def _log_mgf(self, t: np.ndarray, y: np.ndarray, p: np.ndarray, logp: np.ndarray) -> np.ndarray:
         # For small t, log1p(E_p expm1(t y)) keeps full relative accuracy; for large t the
         # log-domain sum does (the log1p form would round to log(0)).
-        # Each column takes one of the two forms, so each exponential is computed once.
         small = t < 1.0
-        if not small.any():
-            return self._log_tilt(t, y, logp)[0]
-        out = np.empty_like(t)
-        out[small] = np.log1p((p[:, small] * np.expm1(t[small] * y[:, small])).sum(axis=0))
-        large = ~small
-        if large.any():
-            out[large] = self._log_tilt(t[large], y[:, large], logp[:, large])[0]
+        out = self._log_tilt(t, y, logp)[0]
+        if small.any():
+            ts = t[small]
+            out[small] = np.log1p((p[:, small] * np.expm1(ts * y[:, small])).sum(axis=0))
         return out
 
     def _objective(self, t, y, p, logp):
@@ -226,38 +222,33 @@ class EVaR(RiskMeasure):
             lo = np.where(g < 0, logt, lo)
             hi = np.where(g > 0, logt, hi)
             with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-                new = logt - g / dg
-            newton = np.isfinite(new) & (new < hi) & (new > lo)
+                raw = logt - g / dg
             # A Newton step that leaves the bracket goes halfway to the violated end instead
             # (bisection of the whole initial bracket would need ~50 steps).
-            new = np.where(np.isfinite(new), new, 0.5 * (lo + hi))
+            new = np.where(np.isfinite(raw), raw, 0.5 * (lo + hi))
             new = np.where(new >= hi, 0.5 * (logt + hi), np.where(new <= lo, 0.5 * (logt + lo), new))
-            if it >= 8:  # few columns are left by now: look for 2-cycles (p = (.15, .14, .24,
+            if it >= 7:  # few columns are left by now: look for 2-cycles (p = (.15, .14, .24,
                 # .24, .25), v = (3.3, -6.1, 4.7, 7.9, -17.5), eps = 0.3 cycled for 200 steps)
+                newton = np.isfinite(raw) & (raw < hi) & (raw > lo)
                 d = new - logt
-                with np.errstate(invalid="ignore"):
+                with np.errstate(invalid="ignore"):  # prev is NaN after a bisection step
                     flip = newton & (d * prev < 0) & (np.abs(d) > 0.5 * np.abs(prev))
                 flips = np.where(flip, flips + 1, 0)
                 cycle = flips >= 2
                 new = np.where(cycle, 0.5 * (lo + hi), new)
-                newton &= ~cycle
                 flips[cycle] = 0
-            step = np.abs(new - logt)
-            # Two Newton steps in the quadratic regime (d0 <= 1e-3, d <= 1e-3 d0): the error left
-            # after the second is about C d^2 with C ~ d / d0^2, so 10 d^3 / d0^2 <= rtol settles
-            # it a step early (an estimate from a first step outside that regime can be far off).
-            # |g| tiny: the value (stationary in t) is already exact to round-off.
-            with np.errstate(invalid="ignore"):  # prev is NaN after a bisection step
-                d0 = np.abs(prev)
-                settled = newton & (d0 <= 1e-3) & (step <= 1e-3 * d0) & (10.0 * step**3 <= self.rtol * d0**2)
-            done = (step <= self.rtol) | settled | (np.abs(g) <= 1e-15 * target) | (hi - lo <= self.rtol)
-            prev = np.where(newton, new - logt, np.nan)
+                prev = np.where(newton & ~cycle, new - logt, np.nan)
+            # |g| tiny: the value (stationary in t) is already exact to round-off
+            done = (np.abs(new - logt) <= self.rtol) | (np.abs(g) <= 1e-15 * target) | (hi - lo <= self.rtol)
             logt_all[cols] = new
             if done.all():
                 return np.exp(logt_all)
-            keep = ~done
-            cols, ya, pa, logt, lo, hi = cols[keep], ya[:, keep], pa[:, keep], new[keep], lo[keep], hi[keep]
-            prev, flips = prev[keep], flips[keep]
+            if done.any():
+                keep = ~done
+                cols, ya, pa, logt, lo, hi = cols[keep], ya[:, keep], pa[:, keep], new[keep], lo[keep], hi[keep]
+                prev, flips = prev[keep], flips[keep]
+            else:
+                logt = new
         logt_all[cols] = self._bisect(ya, pa, lo, hi, target)
         return np.exp(logt_all)
 
