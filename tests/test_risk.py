@@ -155,6 +155,38 @@ def test_evar_matches_minimize_scalar():
         np.testing.assert_allclose(ours, ref, rtol=1e-7, atol=1e-9)
 
 
+@pytest.mark.parametrize("eps", [0.05, 0.3, 0.7, 0.95])
+@pytest.mark.parametrize("family", ["normal", "sparse"])
+def test_evar_matches_a_vectorized_golden_section_on_many_distributions(eps, family):
+    """EVaR's batched root against an independent minimization of the objective
+    (1/z) log(E e^{zX} / eps) over log z, by golden section (no derivatives, no root), on
+    20,000 random distributions at a time: a scan for rare failures of the Newton iteration
+    (a 2-cycle gave a value 29% too high on one of 10^6: see the two-cycle test below)."""
+    rng = np.random.default_rng(7 if family == "normal" else 8)
+    n = 20_000
+    if family == "normal":
+        v, p = rng.standard_normal((n, 5)) * 10, rng.dirichlet(np.ones(5), size=n)
+    else:  # wide values, some atoms nearly null
+        v, p = rng.random((n, 5)) * 1e3, rng.dirichlet(np.full(5, 0.3), size=n)
+    vmax = v.max(axis=1)
+    r = vmax - v.min(axis=1)
+    y = (v - vmax[:, None]) / r[:, None]
+
+    def objective(lz):  # in the scaled units y, whose maximum is 0
+        z = np.exp(lz)
+        with np.errstate(divide="ignore", under="ignore"):
+            return (np.log((p * np.exp(z[:, None] * y)).sum(axis=1)) - np.log(eps)) / z
+
+    a, b, g = np.full(n, -20.0), np.full(n, 20.0), (math.sqrt(5) - 1) / 2
+    for _ in range(80):  # 40 * 0.618^80 < 1e-15 in log z
+        c1, c2 = b - g * (b - a), a + g * (b - a)
+        left = objective(c1) < objective(c2)
+        a, b = np.where(left, a, c1), np.where(left, c2, b)
+    ref = vmax + r * np.minimum(objective(0.5 * (a + b)), 0.0)
+    ref = np.where(eps <= np.where(v == vmax[:, None], p, 0.0).sum(axis=1), vmax, ref)  # not attained
+    np.testing.assert_allclose(EVaR(eps).value(v, p), ref, rtol=1e-11, atol=1e-11)
+
+
 @pytest.mark.parametrize("eps", [0.3, 0.5, 0.7, 0.95])
 def test_evar_root_is_a_newton_fixed_point(eps):
     """The root z* that EVaR's worst-case hook returns solves KL(q_z || p) = ln(1/eps) to
