@@ -422,7 +422,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--runs", type=_positive_int, default=None, help="Monte Carlo runs per row (default 10000, quick 1000)"
     )
-    r.add_argument("--quick", action="store_true", help="1000 runs, three slips, no DCPs (about 20 s; default: off)")
+    r.add_argument(
+        "--quick", action="store_true", help="1000 runs, three slips, no DCPs (under a minute; default: off)"
+    )
     r.add_argument("--no-dcp", action="store_true", help="skip the DCP columns (default: solve both DCPs)")
     r.set_defaults(func=_reproduce)
 

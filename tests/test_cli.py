@@ -115,7 +115,7 @@ def test_ctrl_c_during_reproduce_is_one_line_exit_130_and_leaves_no_partial_file
         stderr=subprocess.PIPE,
         text=True,
     )
-    time.sleep(6.0)  # past the imports, inside the computation (a quick run takes about 20 s)
+    time.sleep(6.0)  # past the imports, inside the computation (a quick run takes 20-50 s)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130 and err == "ssprisk: interrupted (no partial output file was left)\n"

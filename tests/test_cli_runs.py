@@ -30,7 +30,7 @@ QUICK = ["reproduce", "--quick", "--runs", "200"]
 
 @pytest.fixture(scope="module")
 def two_runs(tmp_path_factory):
-    """Two independent quick runs into fresh folders (about 8 s each)."""
+    """Two independent quick runs into fresh folders (8 s each on one machine, 45 s on another)."""
     folders = [tmp_path_factory.mktemp(f"run{i}") for i in range(2)]
     for out in folders:
         assert main([*QUICK, "--out", str(out)]) == 0
@@ -160,12 +160,11 @@ def test_every_option_has_help_with_its_default_and_version_prints():
     assert res.returncode == 0 and res.stdout.strip() == f"ssprisk {ssprisk.__version__}"
 
 
-def test_quick_takes_what_the_help_and_the_readme_say(two_runs):
-    # the help and README say "about 20 s" for --quick (1000 runs); 200 runs take a little less
-    total = read_manifest(two_runs[0])["timings_s"]["total"]
-    assert total < 40, total
+def test_the_help_and_the_readme_give_the_same_time_for_quick():
+    # How long --quick takes is measured (README: on two machines) and recorded in the
+    # manifest, not asserted: a timed test fails on a slower machine (45 s for 200 runs on one).
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    assert "about 20 s" in _reproduce_help() and "--quick` takes about 20 s" in readme
+    assert "under a minute" in _reproduce_help() and "--quick` takes under a minute" in readme
 
 
 def _reproduce_help():
