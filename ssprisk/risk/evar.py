@@ -217,7 +217,7 @@ class EVaR(RiskMeasure):
         ya, pa, logt = y, p, logt_all.copy()
         lo = np.full(n, -60.0)
         hi = np.full(n, 80.0)
-        prev = np.full(n, np.nan)  # the last Newton step of each column, signed (NaN: none)
+        prev = np.full(n, np.nan)  # the last Newton step, signed, from the eighth step on (NaN: none)
         flips = np.zeros(n, dtype=np.int64)
         for it in range(self.max_iter):
             g, dg = self._kl_gap(logt, ya, pa, target)
