@@ -236,7 +236,8 @@ def _pi_loop(
     or two improvements in a row lowered no value by more than ``tol`` relative: the
     certification decides), ``MAX_ITER``, ``ILL_POSED`` (the starting policy is infinite), or
     that of an evaluation that broke down, with ``broke_down`` set (the caller finishes with
-    Newton).
+    Newton). An improvement whose evaluation fails (values beyond float64) ends the loop at
+    the last evaluated policy, ``OPTIMAL`` with ``broke_down`` set: Newton finishes from there.
 
     Improvements are monotone up to the evaluations' accuracy, so once they gain less than
     ``tol`` everywhere, further ones only flip between policies whose values agree to that
@@ -265,9 +266,10 @@ def _pi_loop(
         inner += rec.n_iter
         if rec.J is None:
             # An improvement of a finite policy is finite, but its values can lie beyond what
-            # float64 resolves (a worst-case system singular to working precision): report
-            # that with the last policy that was evaluated, never raise.
-            return IterationRecord(J, policy, it, residuals, rec.status, rec.message, inner, broke_down=True)
+            # float64 resolves (a worst-case system singular to working precision). The last
+            # policy's values are sound (status OPTIMAL): the caller finishes with Newton.
+            msg = f"the improved policy's evaluation failed: {rec.message}"
+            return IterationRecord(J, policy, it, residuals, OPTIMAL, msg, inner, broke_down=True)
         policy = new
         # the largest relative gain of any state: below tol twice in a row, the policies flip
         # between values that agree to tol (evaluation round-off), and certification decides
@@ -292,7 +294,9 @@ def policy_iteration(ssp: SSP, risk: RiskMeasure, *, settings: PISettings | None
         evaluation), ``linear_solver``, ``check_wellposed``, ``certificate``,
         ``on_failure``. The default ``policy0`` is the greedy policy of the deterministic
         shortest-path distances (Dijkstra on the most likely moves), or, if its risk value is
-        infinite, the robust attractor's policy. (Starting from :math:`J = 0` with CVaR ties
+        infinite, the robust attractor's policy; if the values of both are beyond double
+        precision, the iteration begins at J = 0 with safeguarded Newton, as :func:`newton`
+        does, and the message says so. (Starting from :math:`J = 0` with CVaR ties
         gives singular systems.)
 
     Returns
@@ -306,7 +310,13 @@ def policy_iteration(ssp: SSP, risk: RiskMeasure, *, settings: PISettings | None
     rec = _pi_loop(ctx, pol0, s.tol, s.max_iter, s.eval_max_iter)
     if rec.J is None and rec.status == ILL_POSED:
         raise IllPosedError(f"policy iteration: the starting policy has an infinite value: {rec.message}")
-    if rec.J is None:  # overflow
+    if rec.J is None and pol0 is None:
+        # The default starting policies' values are beyond float64 (overflow; frozen lake with
+        # resets under EVaR_0.7): begin below J* at J = 0 as Newton does, and finish with it.
+        msg = f"the starting policies' values are beyond double precision: {rec.message}"
+        J0, pol = np.zeros(ssp.n_states), default_policy0(ctx)
+        rec = IterationRecord(J0, pol, 0, [], OPTIMAL, msg, rec.inner, broke_down=True)
+    if rec.J is None:  # overflow of the given policy0
         return finish(ctx, rec, "pi", s.tol, s.on_failure)
     stats = {"inner_iterations": rec.inner}
     if rec.broke_down and rec.status == OVERFLOW:
