@@ -191,8 +191,8 @@ def test_evar_matches_a_vectorized_golden_section_on_many_distributions(eps, fam
 def test_evar_root_is_a_newton_fixed_point(eps):
     """The root z* that EVaR's worst-case hook returns solves KL(q_z || p) = ln(1/eps) to
     round-off: one more Newton step on log z, computed here independently in float64, moves
-    it by at most 1e-11 (so the early stop of its batched Newton iteration loses nothing),
-    cold and warm started."""
+    it by at most 1e-11 (so stopping once a step is below rtol loses nothing), cold and warm
+    started."""
     rng = np.random.default_rng(int(eps * 100))
     v0 = rng.random((20000, 5))
     p0 = rng.dirichlet(np.ones(5), size=20000) * 0.995 + 0.001  # no near-null atoms
