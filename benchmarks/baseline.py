@@ -17,7 +17,7 @@ import numpy as np
 import scipy.sparse.linalg as spla
 
 import ssprisk
-from ssprisk.linalg import restricted_system
+from ssprisk.operators.linalg import restricted_system
 
 
 def naive_newton(ssp: ssprisk.SSP, risk: ssprisk.RiskMeasure, *, tol: float = 1e-10, max_iter: int = 2000) -> dict:
@@ -31,7 +31,7 @@ def naive_newton(ssp: ssprisk.SSP, risk: ssprisk.RiskMeasure, *, tol: float = 1e
     res = np.inf
     steps = 0
     for steps in range(1, max_iter + 1):  # noqa: B007 (reported below)
-        TJ, pol = ssprisk.bellman_operator(ssp, risk, J)
+        TJ, pol = ssprisk.operators.bellman_operator(ssp, risk, J)
         res = float(np.abs(TJ - J)[unknown].max() / max(1.0, np.abs(TJ).max()))
         if res <= tol:
             break

@@ -21,8 +21,8 @@ import numpy as np
 import pandas as pd
 
 from ssprisk import CVaR, robust_certificate, solve
-from ssprisk.io import from_storm
-from ssprisk.rover import RoverGrid
+from ssprisk.io.storm import from_storm
+from ssprisk.rover.grid import RoverGrid
 
 from .common import write
 from .storm import model_arguments, prism_cases, rover_sides, timed

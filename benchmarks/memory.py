@@ -20,8 +20,8 @@ import tracemalloc
 import pandas as pd
 
 from ssprisk import solve
-from ssprisk.io import from_storm
-from ssprisk.rover import RoverGrid
+from ssprisk.io.storm import from_storm
+from ssprisk.rover.grid import RoverGrid
 
 from .common import write
 from .storm import model_arguments, prism_cases, rover_sides

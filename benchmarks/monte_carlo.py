@@ -3,8 +3,8 @@
 import pandas as pd
 
 import ssprisk
-from ssprisk.rover import paper_grid
-from ssprisk.simulate import simulate
+from ssprisk.montecarlo import simulate
+from ssprisk.rover.grid import paper_grid
 
 from .common import best_of, parse, write
 

@@ -6,8 +6,8 @@ import warnings
 import pandas as pd
 
 import ssprisk
-from ssprisk.experiments import PAPER_RISKS, paper_table
-from ssprisk.rover import PAPER_SIZES, paper_grid
+from ssprisk.paper.reproduction import PAPER_RISKS, paper_table
+from ssprisk.rover.grid import PAPER_SIZES, paper_grid
 
 from .baseline import naive_newton
 from .common import best_of, parse, write

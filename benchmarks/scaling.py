@@ -20,7 +20,7 @@ from .common import write
 _CHILD = r"""
 import json, resource, sys, time
 import ssprisk
-from ssprisk.rover import RoverGrid
+from ssprisk.rover.grid import RoverGrid
 n, spec = int(sys.argv[1]), sys.argv[2]
 t0 = time.perf_counter(); grid = RoverGrid(n, n, seed=1); build = time.perf_counter() - t0
 risk = ssprisk.parse_risk(spec)
@@ -47,10 +47,10 @@ def main():
     p.add_argument("--max-side", type=int, default=300)
     p.add_argument("--out", default=str(Path(__file__).parent / "out"))
     args = p.parse_args()
-    sides = [10, 20, 30] if args.quick else [s for s in (10, 30, 100, 300, 1000) if s <= args.max_side]
+    sides = [10, 20] if args.quick else [s for s in (10, 30, 100, 300, 1000) if s <= args.max_side]
     rows = []
     for n in sides:
-        for spec in ("e", "cvar:0.3", "evar:0.7"):
+        for spec in ("e", "cvar:0.3") if args.quick else ("e", "cvar:0.3", "evar:0.7"):
             for method in ("newton", "naive") if n <= 300 else ("newton",):
                 cmd = [sys.executable, "-c", _CHILD, str(n), spec, method]
                 res = subprocess.run(cmd, capture_output=True, text=True, cwd=Path(__file__).parent.parent)

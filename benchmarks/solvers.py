@@ -6,7 +6,7 @@ import pandas as pd
 
 import ssprisk
 from ssprisk import CVaR, EVaR, Expectation
-from ssprisk.rover import RoverGrid
+from ssprisk.rover.grid import RoverGrid
 
 from .baseline import naive_newton
 from .common import best_of, parse, write
@@ -14,7 +14,7 @@ from .common import best_of, parse, write
 
 def main():
     args = parse(__doc__)
-    sizes = [10, 30] if args.quick else [10, 30, 100, 300]
+    sizes = [10, 20] if args.quick else [10, 30, 100, 300]
     rows = []
     for n in sizes:
         grid = RoverGrid(n, n, seed=1)

@@ -1,7 +1,7 @@
 """ssprisk against Storm on the risk-neutral SSP ``Rmin=? [F goal]``, on the same matrices.
 
 Each model is built by Storm (stormpy, the ``[storm]`` extra); ssprisk reads that very model
-(:func:`ssprisk.io.from_storm`, or :func:`ssprisk.io.to_drn` for the rover grids, which Storm
+(:func:`ssprisk.io.storm.from_storm`, or :func:`ssprisk.io.storm.to_drn` for the rover grids, which Storm
 then reads back), so both tools solve the same transition matrix. Timed in the same run, best
 of ``--repeat`` runs (one run above a second); each Storm method runs in a subprocess of its
 own, which builds the model again and times only the model checking, so that a method that
@@ -46,8 +46,8 @@ import stormpy
 import stormpy.examples.files as files
 
 from ssprisk import Expectation, solve
-from ssprisk.io import build_prism, from_storm, to_drn
-from ssprisk.rover import RoverGrid
+from ssprisk.io.storm import build_prism, from_storm, to_drn
+from ssprisk.rover.grid import RoverGrid
 
 from .common import best_of, write
 

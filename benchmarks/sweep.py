@@ -19,7 +19,7 @@ import time
 
 import pandas as pd
 
-from ssprisk.sweep import sweep
+from ssprisk.batch.sweep import sweep
 
 from .common import parse, write
 

@@ -2,51 +2,47 @@
 
 Reproduces and extends Ahmadi, Dixit, Burdick and Ames, "Risk-Averse Stochastic Shortest
 Path Planning" (CDC 2021): the transient MDP model, coherent one-step risk measures, exact
-risk-averse Bellman solvers, a correct well-posedness certificate, the paper's
-difference-convex programs, and the rover experiment of its Table 1.
+risk-averse Bellman solvers whose every ``"optimal"`` is certified, a correct well-posedness
+certificate, the paper's difference-convex programs, and the rover experiment of its Table 1.
 
-The modules form layers, each importing only from the ones above it in this list:
-``errors``, ``status``, ``outputs``, ``progress`` → ``validation``, ``records``, ``atoms`` → ``mdp`` → ``risk`` →
-``linalg`` → ``operators`` → ``graph`` → ``wellposed`` → ``solution`` → ``settings`` → ``evaluation`` →
-``certification`` → ``bounds`` → ``solvers`` → ``dcp`` → ``api`` → ``io``, ``gridworld``, ``rover``, ``simulate``,
-``examples`` → ``sweep`` → ``experiments``, ``variants`` → ``figures`` → ``cli``.
+The top level holds what a user of the library needs; the rest lives in subpackages by
+domain, which load on first attribute access (``ssprisk.rover``, ``ssprisk.paper``, ...):
+
+================  ==========================================================================
+``model``         the SSP, its storage and validation, transition records, small examples
+``risk``          the one-step coherent risk measures and their risk envelopes
+``operators``     Bellman and policy operators, graph operators (attractors), linear solves
+``wellposed``     Assumption 1, Proposition 2, the robust finiteness certificate
+``solvers``       VI, PI, Newton, exact evaluation, the certificate, settings, ``Solution``
+``dcp``           the paper's difference-convex programs (cvxpy + dccp, loaded on first use)
+``io``            PRISM/Storm, DRN and Gymnasium importers
+``montecarlo``    Monte Carlo of a fixed policy and exact hitting probabilities
+``rover``         the paper's rover grids and the analyses that need a map
+``batch``         sweeps on a process pool or Dask, resumable
+``paper``         Table 1, the paper's claims, the model panel, the figures
+``runtime``       progress bars, atomic outputs and manifests
+================  ==========================================================================
+
+docs/architecture.md gives the import rules between them.
 """
 
-from . import status
-from .api import METHODS, solve
-from .bounds import robust_certificate
-from .certification import evaluate_policy
-from .dcp import DCProgram, build_dcp, solve_dcp
-from .errors import ConvergenceError, ConvergenceWarning, IllPosedError, InvalidSSPError, SolverError
-from .experiments import bound_table, paper_claims, paper_table, sensitivity, table1
-from .mdp import SSP
-from .operators import bellman_operator, bellman_residual, greedy_policy, policy_operator, q_values
-from .risk import CVaR, EVaR, Expectation, MeanSemideviation, RiskMeasure, WorstCase, coherence_check, parse_risk
-from .rover import RoverGrid, paper_grid
-from .settings import DCPSettings, EvaluateSettings, NewtonSettings, PISettings, VISettings
-from .simulate import (
-    CollisionFloor,
-    MonteCarloResult,
-    WorstCaseChain,
-    collision_floor,
-    exact_failure_probability,
-    simulate,
-    worst_case_chain,
-)
-from .solution import Solution, SolverStats
-from .solvers import brute_force, newton, policy_iteration, value_iteration
-from .sweep import sweep
-from .variants import MODEL_VARIANTS, model_panel, random_map_study
-from .wellposed import (
-    AssumptionCheck,
-    Attractor,
-    Prop2Bound,
-    RobustCertificate,
-    check_assumption1,
-    finite_certificate,
-    proposition2_bound,
-    robust_attractor,
-)
+import importlib
+
+from ssprisk import status
+from ssprisk.api import METHODS, solve
+from ssprisk.batch.sweep import sweep
+from ssprisk.dcp import solve_dcp
+from ssprisk.errors import ConvergenceError, ConvergenceWarning, IllPosedError, InvalidSSPError, SolverError
+from ssprisk.io.gym import from_gymnasium
+from ssprisk.io.storm import from_prism, from_storm, to_drn
+from ssprisk.model.mdp import SSP
+from ssprisk.montecarlo import MonteCarloResult, simulate
+from ssprisk.risk import CVaR, EVaR, Expectation, MeanSemideviation, RiskMeasure, WorstCase, parse_risk
+from ssprisk.solvers.bounds import robust_certificate
+from ssprisk.solvers.certification import evaluate_policy
+from ssprisk.solvers.methods import brute_force, newton, policy_iteration, value_iteration
+from ssprisk.solvers.solution import Solution
+from ssprisk.wellposed.certificate import RobustCertificate
 
 __version__ = "0.1.0"
 
@@ -59,57 +55,25 @@ __all__ = [
     "WorstCase",
     "MeanSemideviation",
     "parse_risk",
-    "coherence_check",
-    "Solution",
-    "SolverStats",
-    "status",
-    "VISettings",
-    "PISettings",
-    "NewtonSettings",
-    "EvaluateSettings",
-    "DCPSettings",
-    "q_values",
-    "bellman_operator",
-    "policy_operator",
-    "greedy_policy",
-    "bellman_residual",
-    "value_iteration",
-    "evaluate_policy",
-    "policy_iteration",
-    "newton",
     "solve",
     "METHODS",
+    "value_iteration",
+    "policy_iteration",
+    "newton",
     "brute_force",
-    "check_assumption1",
-    "proposition2_bound",
-    "finite_certificate",
-    "robust_certificate",
-    "robust_attractor",
-    "bound_table",
-    "AssumptionCheck",
-    "Prop2Bound",
-    "RobustCertificate",
-    "Attractor",
-    "RoverGrid",
-    "paper_grid",
-    "simulate",
-    "exact_failure_probability",
-    "MonteCarloResult",
-    "collision_floor",
-    "CollisionFloor",
-    "worst_case_chain",
-    "WorstCaseChain",
-    "sweep",
-    "model_panel",
-    "random_map_study",
-    "MODEL_VARIANTS",
+    "evaluate_policy",
     "solve_dcp",
-    "build_dcp",
-    "DCProgram",
-    "table1",
-    "sensitivity",
-    "paper_claims",
-    "paper_table",
+    "Solution",
+    "status",
+    "robust_certificate",
+    "RobustCertificate",
+    "simulate",
+    "MonteCarloResult",
+    "sweep",
+    "from_prism",
+    "from_storm",
+    "from_gymnasium",
+    "to_drn",
     "InvalidSSPError",
     "IllPosedError",
     "SolverError",
@@ -117,3 +81,19 @@ __all__ = [
     "ConvergenceWarning",
     "__version__",
 ]
+
+#: The subpackages and modules loaded on first attribute access (as scipy does).
+SUBPACKAGES = (
+    "model", "risk", "operators", "wellposed", "solvers", "dcp", "io", "montecarlo",
+    "rover", "batch", "paper", "runtime", "api", "cli",
+)  # fmt: skip
+
+
+def __getattr__(name: str):
+    if name in SUBPACKAGES:
+        return importlib.import_module(f"ssprisk.{name}")
+    raise AttributeError(f"module 'ssprisk' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted({*__all__, *SUBPACKAGES})

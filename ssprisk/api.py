@@ -1,7 +1,7 @@
 """``solve``: one entry point, a registry of methods, and their settings.
 
 A call reads as in QuantEcon's ``DiscreteDP.solve``: :func:`solve` looks the method up in
-:data:`METHODS`, builds its settings (:mod:`ssprisk.settings`; an unknown option is an error
+:data:`METHODS`, builds its settings (:mod:`ssprisk.solvers.settings`; an unknown option is an error
 that lists the valid ones) and calls the solver.
 """
 
@@ -9,12 +9,12 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-from .dcp import solve_dcp
-from .mdp import SSP
-from .risk import RiskMeasure, parse_risk
-from .settings import BaseSettings, DCPSettings, NewtonSettings, PISettings, VISettings
-from .solution import Solution
-from .solvers import newton, policy_iteration, value_iteration
+from ssprisk.dcp import solve_dcp
+from ssprisk.model.mdp import SSP
+from ssprisk.risk import RiskMeasure, parse_risk
+from ssprisk.solvers.methods import newton, policy_iteration, value_iteration
+from ssprisk.solvers.settings import BaseSettings, DCPSettings, NewtonSettings, PISettings, VISettings
+from ssprisk.solvers.solution import Solution
 
 __all__ = ["Method", "METHODS", "solve"]
 
@@ -46,7 +46,7 @@ def solve(ssp: SSP, risk: RiskMeasure | str, *, method: str = "newton", **option
     (:class:`~ssprisk.IllPosedError`, or status ``"ill_posed"``), and zero-cost improper
     policies never win. Every method returns these values; status ``"optimal"`` means
     *certified*: :math:`|J - J^*| \\le \\mathrm{tol} \\cdot J` by the a-posteriori bound of
-    :func:`ssprisk.certification.certify` (``Solution.stats.error_bound``).
+    :func:`ssprisk.solvers.certification.certify` (``Solution.stats.error_bound``).
 
     Parameters
     ----------
@@ -58,7 +58,7 @@ def solve(ssp: SSP, risk: RiskMeasure | str, *, method: str = "newton", **option
         benchmarks/RESULTS.md), policy iteration (exact, monotone), value iteration, or the
         difference-convex program of the paper's Proposition 3 (see :data:`METHODS`).
     **options
-        The chosen method's settings (the fields of its class in :mod:`ssprisk.settings`),
+        The chosen method's settings (the fields of its class in :mod:`ssprisk.solvers.settings`),
         or ``settings=`` an instance of it.
 
     Returns

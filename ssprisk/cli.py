@@ -13,9 +13,9 @@ before any computation; 1 for a solve that is ill-posed or not converged (no uns
 is printed as ``J*(s0)``) and other errors; 130 for an interrupt.
 
 ``reproduce`` and ``figures`` stage their outputs and move them into place only when all
-exist, then write ``manifest.json`` (:mod:`ssprisk.outputs`); the data files hold no
+exist, then write ``manifest.json`` (:mod:`ssprisk.runtime.outputs`); the data files hold no
 timings (those go to ``timings.csv``), so two runs give byte-identical tables. Progress bars
-go to stderr, on a terminal or with ``--progress`` (:mod:`ssprisk.progress`).
+go to stderr, on a terminal or with ``--progress`` (:mod:`ssprisk.runtime.progress`).
 """
 
 from __future__ import annotations
@@ -31,12 +31,13 @@ from pathlib import Path
 import numpy as np
 import pandas
 
-from . import __version__
-from .api import solve
-from .bounds import robust_certificate
-from .errors import IllPosedError
-from .examples import one_state_example
-from .experiments import (
+from ssprisk import __version__
+from ssprisk.api import solve
+from ssprisk.batch.sweep import expand, sweep
+from ssprisk.errors import IllPosedError
+from ssprisk.model.examples import one_state_example
+from ssprisk.montecarlo import memory_estimate
+from ssprisk.paper.reproduction import (
     QUICK_SLIPS,
     SENSITIVITY_SEED,
     SLIPS,
@@ -46,15 +47,14 @@ from .experiments import (
     table1,
     table1_markdown,
 )
-from .gridworld import OBSTACLE_MODES, SLIP_MODELS
-from .outputs import MANIFEST, atomic_path, read_manifest, staged_folder, write_manifest
-from .risk import CVaR, EVaR, Expectation, parse_risk
-from .rover import PAPER_SEEDS, PAPER_SIZES, PAPER_UNCERTAIN, RoverGrid
-from .simulate import memory_estimate
-from .status import ILL_POSED
-from .sweep import expand, sweep
-from .variants import model_panel
-from .wellposed import finite_certificate, proposition2_bound
+from ssprisk.paper.variants import model_panel
+from ssprisk.risk import CVaR, EVaR, Expectation, parse_risk
+from ssprisk.rover.grid import PAPER_SEEDS, PAPER_SIZES, PAPER_UNCERTAIN, RoverGrid
+from ssprisk.rover.gridworld import OBSTACLE_MODES, SLIP_MODELS
+from ssprisk.runtime.outputs import MANIFEST, atomic_path, read_manifest, staged_folder, write_manifest
+from ssprisk.solvers.bounds import robust_certificate
+from ssprisk.status import ILL_POSED
+from ssprisk.wellposed.certificate import finite_certificate, proposition2_bound
 
 __all__ = ["main", "build_parser"]
 
@@ -217,7 +217,7 @@ def _solve(args) -> int:
     print(f"robust certificate: {verdict}")
     print(grid.render(sol.policy, legend=True, infinite=~np.isfinite(sol.J)))
     if args.plot:
-        from .figures import plot_policy, save  # matplotlib only when drawing
+        from ssprisk.paper.figures import plot_policy, save  # matplotlib only when drawing
 
         ax = plot_policy(grid, sol.policy, title=f"{risk.name}: J*(s0) = {sol.value_at():.4g}")
         out = Path(args.plot)
@@ -295,7 +295,7 @@ def _reproduce(args) -> int:
     timings: dict[str, float] = {}
     with staged_folder(out) as stage:  # an interrupt leaves the previous run as it was
         table, sens, claims, panel = _reproduce_tables(args, stage, runs, timings)
-        from . import figures  # matplotlib only when drawing
+        from ssprisk.paper import figures  # matplotlib only when drawing
 
         t0 = time.perf_counter()
         n_fig = len(figures.main(stage, table=table, sens=sens, panel=panel, quick=args.quick))
@@ -323,7 +323,7 @@ def _reproduce(args) -> int:
 
 
 def _figures(args) -> int:
-    from . import figures  # matplotlib only when drawing
+    from ssprisk.paper import figures  # matplotlib only when drawing
 
     out = _writable_folder(Path(args.out), "--out")
     _refuse_complete_run(out, args.force)
@@ -438,13 +438,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--slip-model",
         choices=SLIP_MODELS,
         default="uniform",
-        help="where a slip goes (see ssprisk.gridworld; default uniform, Table 1's)",
+        help="where a slip goes (see ssprisk.rover.gridworld; default uniform, Table 1's)",
     )
     s.add_argument(
         "--obstacle-mode",
         choices=OBSTACLE_MODES,
         default="passable",
-        help="what an obstacle does (see ssprisk.gridworld; default passable, Table 1's)",
+        help="what an obstacle does (see ssprisk.rover.gridworld; default passable, Table 1's)",
     )
     s.add_argument(
         "--collision-cost",

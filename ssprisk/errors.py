@@ -31,7 +31,7 @@ class IllPosedError(ValueError):
         States from which no robustly proper policy exists (their value is
         ``+inf``), when known.
     certificate : object or None
-        The :class:`ssprisk.wellposed.RobustCertificate` behind the verdict.
+        The :class:`ssprisk.wellposed.certificate.RobustCertificate` behind the verdict.
     """
 
     def __init__(self, message: str, *, states=(), certificate=None):

@@ -10,7 +10,7 @@ status                      meaning
 ==========================  =================================================================
 ``OPTIMAL``                 certified: the values are within ``tol`` (relative) of the
                             optimal ones, by an a-posteriori bound on an exactly
-                            evaluated policy (:func:`ssprisk.certification.certify`)
+                            evaluated policy (:func:`ssprisk.solvers.certification.certify`)
 ``OPTIMAL_INACCURATE``      an answer exists but its certified accuracy is worse than ``tol``
                             (or none is certified), or a DCP was solved inaccurately
 ``MAX_ITER``                the iteration cap was reached first
@@ -19,6 +19,12 @@ status                      meaning
 ``UNBOUNDED``               a DCP ran into its artificial upper bound (the program without the
                             box is unbounded, as the paper's relaxed formulation is)
 ==========================  =================================================================
+
+The groups, as in cvxpy's ``settings.py``: :data:`CONVERGED` (certified), :data:`INACCURATE`
+(an answer whose accuracy is not certified to ``tol``: values, but not to be trusted to that
+``tol``), :data:`HAS_VALUES` (the two together: ``J`` is a solution of the method, certified or
+not), :data:`FAILED` (no answer: the iterations ran out, the values overflow, or a DCP is
+unbounded) and :data:`ILL_POSED` on its own (infinite values, certified; the finite ones solved).
 """
 
 from __future__ import annotations
@@ -32,6 +38,9 @@ __all__ = [
     "UNBOUNDED",
     "STATUSES",
     "CONVERGED",
+    "INACCURATE",
+    "HAS_VALUES",
+    "FAILED",
     "is_converged",
     "from_cvxpy",
 ]
@@ -47,6 +56,12 @@ UNBOUNDED = "unbounded"
 STATUSES = frozenset({OPTIMAL, OPTIMAL_INACCURATE, MAX_ITER, ILL_POSED, OVERFLOW, UNBOUNDED})
 #: The statuses of a converged answer.
 CONVERGED = frozenset({OPTIMAL})
+#: An answer whose accuracy is not certified to ``tol``.
+INACCURATE = frozenset({OPTIMAL_INACCURATE})
+#: The statuses whose values are the method's answer, certified or not.
+HAS_VALUES = CONVERGED | INACCURATE
+#: The statuses without an answer.
+FAILED = frozenset({MAX_ITER, OVERFLOW, UNBOUNDED})
 
 # cvxpy's status strings (cvxpy.settings) that come with a solution; the others raise.
 _CVXPY = {"optimal": OPTIMAL, "optimal_inaccurate": OPTIMAL_INACCURATE}

@@ -5,13 +5,22 @@ measures and the small helpers below are shared by several test files (import th
 ``from conftest import ...``; pytest puts this folder on the path).
 """
 
+import contextlib
+import fcntl
+import io
+import os
+import signal
+from pathlib import Path
+from typing import NamedTuple
+
 import numpy as np
 import pytest
 from hypothesis import settings
 
 from ssprisk import SSP, CVaR, EVaR, Expectation, MeanSemideviation, WorstCase
-from ssprisk.examples import one_state_example, random_ssp
-from ssprisk.rover import paper_grid
+from ssprisk.cli import main
+from ssprisk.model.examples import one_state_example, random_ssp
+from ssprisk.rover.grid import paper_grid
 
 settings.register_profile("ssprisk", derandomize=True, deadline=None, print_blob=True)
 settings.load_profile("ssprisk")
@@ -54,10 +63,44 @@ def rover4x5():
 
 
 def varied_widths(seed: int, available=None):
-    """``ssprisk.examples.random_ssp(25, 3, 4)`` where one pair spreads over 16 successors, so the
+    """``ssprisk.model.examples.random_ssp(25, 3, 4)`` where one pair spreads over 16 successors, so the
     others are padded 4x and the SSP groups its pairs by atom width (``SSP.atom_buckets``)."""
     base = random_ssp(25, 3, 4, seed=seed)
     succ, prob = np.zeros((25, 3, 16), int), np.zeros((25, 3, 16))
     succ[:, :, :4], prob[:, :, :4] = base.succ, base.prob
     succ[0, 0], prob[0, 0] = np.arange(1, 17), 1 / 16
     return SSP(succ, prob, base.cost, base.goal, base.start, available=available)
+
+
+def default_sigint():
+    """``preexec_fn`` of a child that must see SIGINT: a suite started with SIGINT ignored (a
+    background job of a script, ``(trap '' INT; ...)``) would pass SIG_IGN on to the child,
+    and Python installs its KeyboardInterrupt handler only where SIGINT is not ignored."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+#: The command line of the shared quick run.
+QUICK = ["reproduce", "--quick", "--runs", "200"]
+
+
+class QuickRun(NamedTuple):
+    out: Path
+    stdout: str
+
+
+@pytest.fixture(scope="session")
+def quick_run(tmp_path_factory) -> QuickRun:
+    """One ``ssprisk reproduce --quick --runs 200`` for the whole test session, computed by the
+    first worker that asks for it and read by the others (a file lock orders them). Read only:
+    a test that changes the folder works on a copy."""
+    base = tmp_path_factory.getbasetemp()
+    root = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base  # shared by this session's workers
+    out, done = root / "quick_run", root / "quick_run.stdout"
+    with open(root / "quick_run.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not done.exists():
+            buf = io.StringIO()
+            with contextlib.redirect_stdout(buf):
+                assert main([*QUICK, "--out", str(out)]) == 0
+            done.write_text(buf.getvalue(), encoding="utf-8")
+    return QuickRun(out, done.read_text(encoding="utf-8"))

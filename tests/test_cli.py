@@ -7,11 +7,12 @@ import time
 
 import pytest
 
+from conftest import default_sigint
 from ssprisk import cli
 from ssprisk.api import solve
 from ssprisk.cli import main
 from ssprisk.risk import EVaR
-from ssprisk.rover import RoverGrid
+from ssprisk.rover.grid import RoverGrid
 
 
 def test_solve_happy_path(capsys, tmp_path):
@@ -58,14 +59,14 @@ def test_demo(capsys):
     assert "Proposition 2 bound: 2" in out and "3.5" in out and "inf" in out
 
 
-def test_reproduce_quick_writes_outputs(tmp_path, capsys):
-    assert main(["reproduce", "--quick", "--runs", "200", "--out", str(tmp_path)]) == 0
+def test_reproduce_quick_writes_outputs(quick_run):
+    tmp_path = quick_run.out
     for name in ("table1.csv", "table1.md", "claims.csv", "sensitivity.csv", "model_panel.csv", "policies_10x10.png",
                  "bounds.pdf", "model_panel.png", "headroom.png"):  # fmt: skip
         assert (tmp_path / name).exists(), name
     md = (tmp_path / "table1.md").read_text()
     assert "J*(s0) paper" in md and "13.25" in md
-    assert "wrote" in capsys.readouterr().out
+    assert "wrote" in quick_run.stdout
 
 
 def test_console_script_module_entry():
@@ -114,6 +115,7 @@ def test_ctrl_c_during_reproduce_is_one_line_exit_130_and_leaves_no_partial_file
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        preexec_fn=default_sigint,
     )
     time.sleep(6.0)  # past the imports, inside the computation (a quick run takes 20-50 s)
     proc.send_signal(signal.SIGINT)

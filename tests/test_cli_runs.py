@@ -15,26 +15,28 @@ import pandas
 import pytest
 
 import ssprisk
-from ssprisk import progress as progress_module
-from ssprisk import rover as rover_module
+from conftest import QUICK, default_sigint
 from ssprisk.api import solve
 from ssprisk.cli import build_parser, main
-from ssprisk.outputs import MANIFEST, read_manifest, verify_manifest
+from ssprisk.montecarlo import simulate
 from ssprisk.risk import CVaR
-from ssprisk.rover import RoverGrid
-from ssprisk.simulate import simulate
+from ssprisk.rover import grid as rover_module
+from ssprisk.rover.grid import RoverGrid
+from ssprisk.runtime import progress as progress_module
+from ssprisk.runtime.outputs import MANIFEST, read_manifest, verify_manifest
+
+pytestmark = pytest.mark.xdist_group("two_runs")  # one worker runs the module's second run once
 
 DATA_FILES = ("table1.csv", "table1.md", "sensitivity.csv", "claims.csv", "model_panel.csv")
-QUICK = ["reproduce", "--quick", "--runs", "200"]
 
 
 @pytest.fixture(scope="module")
-def two_runs(tmp_path_factory):
-    """Two independent quick runs into fresh folders (8 s each on one machine, 45 s on another)."""
-    folders = [tmp_path_factory.mktemp(f"run{i}") for i in range(2)]
-    for out in folders:
-        assert main([*QUICK, "--out", str(out)]) == 0
-    return folders
+def two_runs(tmp_path_factory, quick_run):
+    """Two independent quick runs into fresh folders: the session's shared run (read only) and one
+    of this module's own."""
+    second = tmp_path_factory.mktemp("run1")
+    assert main([*QUICK, "--out", str(second)]) == 0
+    return [quick_run.out, second]
 
 
 def digests(folder):
@@ -91,6 +93,7 @@ def test_an_interrupted_forced_rerun_leaves_the_previous_complete_run_intact(two
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        preexec_fn=default_sigint,
     )
     time.sleep(5.0)  # past the imports (about 2 s), inside the computation (about 8 s)
     proc.send_signal(signal.SIGINT)
@@ -100,7 +103,7 @@ def test_an_interrupted_forced_rerun_leaves_the_previous_complete_run_intact(two
 
 
 def test_figures_refuses_a_complete_run_and_force_replaces_it(tmp_path, monkeypatch, capsys):
-    from ssprisk import figures
+    from ssprisk.paper import figures
 
     calls = []
 
@@ -215,7 +218,7 @@ def test_the_dcp_shows_dccp_iterations_and_restores_dccps_logger(capsys):
 
 
 def test_table_rows_show_a_bar(capsys):
-    from ssprisk.experiments import table1
+    from ssprisk.paper.reproduction import table1
 
     table1(runs=20, paper_runs=10, include_dcp=False, sizes=((4, 5),), risks=(CVaR(0.3),), progress=True)
     assert "Table 1" in capsys.readouterr().err

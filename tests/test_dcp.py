@@ -7,8 +7,9 @@ import pytest
 
 import ssprisk
 from ssprisk import CVaR, EVaR, Expectation, IllPosedError, SolverError, solve
-from ssprisk.dcp import RiskTransition, build_dcp, solve_dcp
-from ssprisk.examples import one_state_example, random_ssp
+from ssprisk.dcp import build_dcp, solve_dcp
+from ssprisk.dcp._program import RiskTransition
+from ssprisk.model.examples import one_state_example, random_ssp
 
 
 def rel(a, b):

@@ -5,9 +5,11 @@ import pandas as pd
 import pytest
 
 import ssprisk
-from ssprisk import figures
-from ssprisk.experiments import PAPER_RISKS, paper_claims, paper_table, sensitivity, table1, table1_markdown
-from ssprisk.rover import paper_grid
+from ssprisk.paper import figures
+from ssprisk.paper.reproduction import PAPER_RISKS, paper_claims, paper_table, sensitivity, table1, table1_markdown
+from ssprisk.rover.grid import paper_grid
+
+pytestmark = pytest.mark.xdist_group("table1")  # one worker computes the module's table once
 
 COLUMNS = {
     "grid", "risk", "n_uncertain", "J", "time_s", "n_iter", "finite", "bound",
@@ -76,11 +78,10 @@ def test_sensitivity_shape_and_monotone_in_slip():
         assert g.sort_values("slip").J.is_monotonic_increasing
 
 
-def test_figures_are_written(tmp_path, small_table):
-    sens = sensitivity(slips=(0.0, 0.1), sizes=[(4, 5)], runs=50)
-    paths = figures.main(tmp_path, table=small_table, sens=sens, quick=True)
-    names = {p.stem for p in paths}
-    assert names == set(figures.FIGURE_NAMES)
+def test_figures_are_written(quick_run):
+    """figures.main, as ``reproduce --quick`` calls it, writes every figure as PNG and PDF."""
+    paths = [p for p in quick_run.out.iterdir() if p.suffix in (".png", ".pdf")]
+    assert {p.stem for p in paths} == set(figures.FIGURE_NAMES) and len(paths) == 2 * len(figures.FIGURE_NAMES)
     assert all(p.stat().st_size > 1000 for p in paths)
 
 
@@ -94,7 +95,7 @@ def test_figure_files_are_deterministic(tmp_path):
 def test_committed_figures_are_the_full_set():
     from pathlib import Path
 
-    from ssprisk.outputs import MANIFEST, verify_manifest
+    from ssprisk.runtime.outputs import MANIFEST, verify_manifest
 
     fig_dir = Path(__file__).resolve().parents[1] / "figures"
     expected = {f"{n}.{e}" for n in figures.FIGURE_NAMES for e in ("png", "pdf")}
@@ -104,20 +105,20 @@ def test_committed_figures_are_the_full_set():
 
 # ----------------------------------------------------------------------------- the notebooks' tables
 def test_assumption_table_matches_the_checks():
-    from ssprisk.experiments import assumption_table
+    from ssprisk.paper.reproduction import assumption_table
 
     ssps = {f"{M}x{N}": paper_grid(M, N).ssp for M, N in [(4, 5), (10, 10)]}
     t = assumption_table(ssps)
     assert list(t.index) == list(ssps) and list(t.columns) == ["holds", "tau", "prop2 p(tau)", "prop2 bound"]
     for name, ssp in ssps.items():
-        chk, p2 = ssprisk.check_assumption1(ssp), ssprisk.proposition2_bound(ssp)
+        chk, p2 = ssprisk.wellposed.check_assumption1(ssp), ssprisk.wellposed.proposition2_bound(ssp)
         assert t.loc[name, "holds"] == chk.holds and t.loc[name, "tau"] == chk.tau
         assert t.loc[name, "prop2 bound"] == round(p2.bound, 4)
 
 
 def test_vi_start_agreement():
-    from ssprisk.examples import random_ssp
-    from ssprisk.experiments import vi_start_agreement
+    from ssprisk.model.examples import random_ssp
+    from ssprisk.paper.reproduction import vi_start_agreement
 
     ssp = random_ssp(20, 2, 3, seed=0)
     starts = {"zero": np.zeros(20), "100": np.full(20, 100.0)}
@@ -127,8 +128,8 @@ def test_vi_start_agreement():
 
 
 def test_brute_force_and_iteration_tables():
-    from ssprisk.examples import random_ssp
-    from ssprisk.experiments import brute_force_table, iteration_counts
+    from ssprisk.model.examples import random_ssp
+    from ssprisk.paper.reproduction import brute_force_table, iteration_counts
 
     tiny = random_ssp(5, 2, 3, seed=1)
     risks = [ssprisk.Expectation(), ssprisk.CVaR(0.3)]
@@ -141,7 +142,7 @@ def test_brute_force_and_iteration_tables():
 
 
 def test_near_improper_table_matches_the_closed_form():
-    from ssprisk.experiments import near_improper_table
+    from ssprisk.paper.reproduction import near_improper_table
 
     t = near_improper_table([0.7, 0.51])
     np.testing.assert_allclose(t.PI.astype(float), t["exact 1/(1-0.5/eps)"].astype(float), rtol=1e-6)
@@ -149,8 +150,8 @@ def test_near_improper_table_matches_the_closed_form():
 
 
 def test_dcp_tables():
-    from ssprisk.examples import one_state_example, random_ssp
-    from ssprisk.experiments import dcp_comparison, dcp_timings, paper_dcp_table
+    from ssprisk.model.examples import one_state_example, random_ssp
+    from ssprisk.paper.reproduction import dcp_comparison, dcp_timings, paper_dcp_table
 
     ssp = random_ssp(8, 2, 3, seed=0)
     t = dcp_comparison(ssp, [ssprisk.Expectation(), ssprisk.CVaR(0.3)])
@@ -162,7 +163,7 @@ def test_dcp_tables():
 
 
 def test_render_policy_on_grid_models():
-    from ssprisk.figures import render_policy
+    from ssprisk.paper.figures import render_policy
 
     g = paper_grid(4, 5)
     sol = ssprisk.solve(g.ssp, "e")

@@ -10,9 +10,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from ssprisk import figures
-from ssprisk.experiments import PAPER_RISKS
-from ssprisk.rover import paper_grid
+from ssprisk.paper import figures
+from ssprisk.paper.reproduction import PAPER_RISKS
+from ssprisk.rover.grid import paper_grid
 
 
 @pytest.fixture(autouse=True)

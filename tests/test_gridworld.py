@@ -5,9 +5,11 @@ import itertools
 import numpy as np
 import pytest
 
-from ssprisk import CVaR, EVaR, Expectation, RoverGrid, solve
-from ssprisk.gridworld import OBSTACLE_MODES, SLIP_MODELS, hazard_cells, slip_kernel, step_targets
-from ssprisk.simulate import collision_floor, exact_failure_probability, simulate, worst_case_chain
+from ssprisk import CVaR, EVaR, Expectation, solve
+from ssprisk.montecarlo import simulate
+from ssprisk.rover import RoverGrid
+from ssprisk.rover.analyses import collision_floor, exact_failure_probability, worst_case_chain
+from ssprisk.rover.gridworld import OBSTACLE_MODES, SLIP_MODELS, hazard_cells, slip_kernel, step_targets
 
 E_, W_, N_, S_ = range(4)
 SIGMA = 0.12

@@ -8,17 +8,17 @@ another method); none is a number the code under test produced.
 
 import numpy as np
 import pytest
-from conftest import rel_err
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import ssprisk
+from conftest import rel_err
 from ssprisk import SSP, CVaR, EVaR, Expectation, solve, status
-from ssprisk.certification import certify
-from ssprisk.evaluation import make_context
-from ssprisk.examples import random_ssp
-from ssprisk.graph import longest_run
-from ssprisk.rover import paper_grid
+from ssprisk.model.examples import random_ssp
+from ssprisk.operators.graph import longest_run
+from ssprisk.rover.grid import paper_grid
+from ssprisk.solvers.certification import certify
+from ssprisk.solvers.evaluation import make_context
 
 METHODS = ("newton", "pi", "vi")
 
@@ -254,7 +254,8 @@ def test_the_free_run_bound_contains_the_brute_force_optimum(seed, which, free):
     base = random_ssp(7, 2, 3, seed=seed)
     rng = np.random.default_rng(seed)
     ssp = SSP(base.succ, base.prob, base.cost * (rng.random(base.cost.shape) > free), base.goal, base.start)
-    exact, n_finite = ssprisk.solvers.brute_force(ssp, risk)
+    bf = ssprisk.brute_force(ssp, risk)
+    exact, n_finite = bf.J, bf.info["n_finite"]
     assert n_finite == 2**6  # forward mass >= 0.75 > 1 - eps: every policy is robustly proper
     ctx = make_context(ssp, risk, check_wellposed=True, on_failure="return")
     J, _, bound = certify(ctx, exact * rng.uniform(0.9, 1.1, ssp.n_states), rng.integers(0, 2, ssp.n_states))
@@ -368,7 +369,7 @@ def test_a_starting_policy_beyond_double_precision_is_named_and_newton_starts_be
     """One Gauss-Seidel sweep from J = 0 on a 100x100 grid gives a proper policy whose expected
     cost (1e16 and more) LU cannot resolve: its solution comes out negative. Evaluating it says
     "beyond double precision"; Newton started from it warns and solves from J = 0 instead."""
-    ssp = ssprisk.RoverGrid(100, 100, seed=1).ssp
+    ssp = ssprisk.rover.RoverGrid(100, 100, seed=1).ssp
     pol = ssprisk.value_iteration(ssp, Expectation(), gauss_seidel=True, max_iter=1, on_failure="return").policy
     ev = ssprisk.evaluate_policy(ssp, Expectation(), pol, on_failure="return")
     assert ev.status == status.OVERFLOW and "double precision" in ev.message and ev.n_iter <= 1
@@ -467,7 +468,7 @@ def test_certified_bound_contains_the_brute_force_optimum(seed, risk, tol):
     ssp = random_ssp(5, 2, 3, seed=seed, progress=(0.6, 1.0))
     if not ssprisk.robust_certificate(ssp, risk).finite:
         return
-    best, _ = ssprisk.brute_force(ssp, risk)
+    best = ssprisk.brute_force(ssp, risk).J
     for method in ("newton", "vi"):
         sol = solve(ssp, risk, method=method, tol=tol, on_failure="return")
         assert np.all(np.abs(sol.J - best) <= sol.stats.error_bound * sol.J + 1e-12)
@@ -574,7 +575,7 @@ def test_outcome_costs_in_policy_evaluation_and_the_robust_bound(risk):
 def test_properness_of_a_policy_under_e_is_reachability_in_its_graph(seed):
     """With zero costs certify checks properness; under E by one BFS, which must agree with the
     robust attractor restricted to the policy."""
-    from ssprisk.graph import attractor, risk_escape
+    from ssprisk.operators.graph import attractor, risk_escape
 
     rng = np.random.default_rng(seed)
     S = 40  # action 0 moves on to s + 1 (proper); actions 1, 2 jump back with some probability

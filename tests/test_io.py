@@ -8,7 +8,7 @@ import pytest
 
 import ssprisk
 from ssprisk import CVaR, EVaR, Expectation, solve, status
-from ssprisk.io import from_prism, from_storm
+from ssprisk.io.storm import from_prism, from_storm
 
 stormpy = pytest.importorskip("stormpy")
 files = pytest.importorskip("stormpy.examples.files")
@@ -76,7 +76,7 @@ def test_variable_action_sets_are_respected():
         ssp.check_policy(np.ones(ssp.n_states, dtype=int))
     with pytest.raises(ssprisk.IllPosedError, match="cannot reach the goal under any policy"):
         solve(ssp, CVaR(0.5))
-    Q = ssprisk.q_values(ssp, Expectation(), np.zeros(ssp.n_states))
+    Q = ssprisk.operators.q_values(ssp, Expectation(), np.zeros(ssp.n_states))
     assert np.isinf(Q[~ssp.available & ~ssp.is_goal[:, None]]).all()
 
 
@@ -134,8 +134,8 @@ def test_a_target_expression_is_the_label_it_spells():
 
 @pytest.mark.parametrize("name", ["rover", "coin2-2", "maze"])
 def test_drn_export_is_read_back_by_storm_with_the_same_values(name, tmp_path):
-    from ssprisk.io import to_drn
-    from ssprisk.rover import paper_grid
+    from ssprisk.io.storm import to_drn
+    from ssprisk.rover.grid import paper_grid
 
     paths = {m[0]: m[1] for m in MODELS}
     target = "finished" if name == "coin2-2" else "goal"

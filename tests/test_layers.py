@@ -5,16 +5,41 @@ test run would not import.
 """
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
 PKG = Path(__file__).resolve().parents[1] / "ssprisk"
 ROOT_NAME = "ssprisk"
-# The console entry point may import lazily (matplotlib only when a command draws).
-LAZY_OK = {"ssprisk.cli"}
 MAX_MODULE_LINES = 600
 MAX_FUNCTION_LINES = 80
+
+#: The units of the architecture (docs/architecture.md), lowest first: a module of one unit
+#: imports only from its own unit and the units before it.
+LAYERS = [
+    "ssprisk.errors",
+    "ssprisk.status",
+    "ssprisk.runtime",
+    "ssprisk.risk",
+    "ssprisk.model",
+    "ssprisk.io",
+    "ssprisk.operators",
+    "ssprisk.wellposed",
+    "ssprisk.solvers",
+    "ssprisk.dcp",
+    "ssprisk.api",
+    "ssprisk.montecarlo",
+    "ssprisk.rover",
+    "ssprisk.batch",
+    "ssprisk.paper",
+    "ssprisk.cli",
+    "ssprisk.__main__",
+]
+#: The optional or heavy third-party packages that load on first use, inside functions;
+#: nothing else is imported inside a function.
+LAZY_PACKAGES = {"cvxpy", "dccp", "stormpy", "gymnasium", "dask", "distributed", "matplotlib", "pyamg"}
 
 
 def module_name(path: Path) -> str:
@@ -85,42 +110,67 @@ def test_the_import_graph_is_acyclic():
             visit(n, [n])
 
 
-def test_the_layers_point_one_way():
-    # a few of the documented layers, checked explicitly (the full order is in ssprisk/__init__.py)
-    order = [
-        "ssprisk.mdp",
-        "ssprisk.risk",
-        "ssprisk.operators",
-        "ssprisk.graph",
-        "ssprisk.wellposed",
-        "ssprisk.evaluation",
-        "ssprisk.certification",
-        "ssprisk.bounds",
-        "ssprisk.solvers",
-        "ssprisk.dcp",
-        "ssprisk.api",
-        "ssprisk.experiments",
-    ]
-    edges = internal_edges()
+def unit(name: str) -> int | None:
+    """The index in :data:`LAYERS` of the unit a module belongs to (None: the top-level package)."""
+    return next((i for i, u in enumerate(LAYERS) if name == u or name.startswith(u + ".")), None)
 
-    def layer(m):
-        return next((i for i, o in enumerate(order) if m == o or m.startswith(o + ".")), None)
 
-    for src, targets in edges.items():
-        i = layer(src)
+def test_every_module_belongs_to_a_unit():
+    loose = [m for m in MODULES if m != ROOT_NAME and unit(m) is None]
+    assert not loose, f"modules outside the documented units: {loose}"
+
+
+def test_the_units_point_one_way():
+    for src, targets in internal_edges().items():
+        i = unit(src)
+        if i is None:  # the top-level package re-exports the public API
+            continue
         for t in targets:
-            j = layer(t)
-            if i is not None and j is not None:
-                assert j <= i, f"{src} (layer {order[i]}) imports {t} from a higher layer ({order[j]})"
+            j = LAYERS.index("ssprisk.cli") if t == ROOT_NAME else unit(t)  # the public API: for the command line
+            assert j is not None and j <= i, f"{src} ({LAYERS[i]}) imports {t} from a higher unit"
+
+
+def test_private_modules_stay_inside_their_package():
+    for src, targets in internal_edges().items():
+        for t in targets:
+            parts = t.split(".")
+            if any(p.startswith("_") and not p.startswith("__") for p in parts):
+                package = ".".join(parts[:-1])
+                assert src == package or src.startswith(package + "."), f"{src} imports the private module {t}"
+
+
+def heavy_modules() -> set[str]:
+    """Modules whose top level imports a lazy package, directly or through another such module."""
+    top = {n: {t for t, _, _, inside in imports(n) if not inside} for n in MODULES}
+    heavy = {n for n, ts in top.items() if any(t.partition(".")[0] in LAZY_PACKAGES for t in ts)}
+    while True:
+        more = {n for n, ts in top.items() if ts & heavy} - heavy
+        if not more:
+            return heavy
+        heavy |= more
+
+
+HEAVY = heavy_modules()
+
+
+def test_the_heavy_modules_are_the_drawing_and_the_dcp():
+    assert HEAVY == {"ssprisk.paper.figures", "ssprisk.dcp._program"}
 
 
 @pytest.mark.parametrize("name", sorted(MODULES))
 def test_no_imports_inside_functions(name):
-    if name in LAZY_OK:
-        return
+    """Inside a function only a lazy package, or a module that imports one at its top, is imported:
+    these load on first use; every other import is at the top, where cycles cannot hide."""
     for target, _, node, inside in imports(name):
-        if inside and (target == ROOT_NAME or target.startswith(ROOT_NAME + ".")):
-            pytest.fail(f"{name}:{node.lineno} imports {target} inside a function")
+        if inside:
+            ok = target.partition(".")[0] in LAZY_PACKAGES or target in HEAVY
+            assert ok, f"{name}:{node.lineno} imports {target} inside a function"
+
+
+def test_import_ssprisk_loads_no_heavy_package():
+    code = f"import sys, ssprisk; print(sorted({{m.partition('.')[0] for m in sys.modules}} & {LAZY_PACKAGES!r}))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]", f"import ssprisk loads {out.strip()}"
 
 
 @pytest.mark.parametrize("name", sorted(MODULES))
@@ -129,8 +179,12 @@ def test_no_private_names_across_modules(name):
     for target, imported, node, _ in imports(name):
         last = (imported or target.rpartition(".")[2]) or ""
         private = last.startswith("_") and not last.startswith("__")
-        # a package's private submodules are its own business (none here)
-        assert not private, f"{name}:{node.lineno} imports the private name {last!r} from {target}"
+        # a package's private submodules are its own business
+        own = imported is None and target.rpartition(".")[0] in (name, name.rpartition(".")[0])
+        own = own or (
+            imported is not None and f"{target}.{imported}" in MODULES and target in (name, name.rpartition(".")[0])
+        )
+        assert own or not private, f"{name}:{node.lineno} imports the private name {last!r} from {target}"
     # module.attribute with a private attribute, where module is an imported module
     aliases = {
         a.asname or a.name.partition(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names

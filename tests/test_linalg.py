@@ -1,4 +1,4 @@
-"""The sparse linear solves (ssprisk.linalg) and the fast path of the solvers against plain VI."""
+"""The sparse linear solves (ssprisk.operators.linalg) and the fast path of the solvers against plain VI."""
 
 import os
 
@@ -6,19 +6,20 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
-from conftest import rel_err
 
 import ssprisk
-from ssprisk import linalg, operators
-from ssprisk.graph import shortest_path_policy
-from ssprisk.linalg import (
+from conftest import rel_err
+from ssprisk.operators import bellman as operators
+from ssprisk.operators import linalg
+from ssprisk.operators.graph import shortest_path_policy
+from ssprisk.operators.linalg import (
     AMG_MIN_UNKNOWNS,
     AbsorbingSolver,
     SingularSystemError,
     resolve_linear_solver,
     restricted_system,
 )
-from ssprisk.rover import RoverGrid
+from ssprisk.rover.grid import RoverGrid
 
 
 def grid_system(n=40, seed=0, risk=None):
@@ -131,7 +132,7 @@ def test_fast_path_matches_plain_value_iteration(monkeypatch, n, spec, method):
     assert vi.converged
     assert rel_err(fast.J, vi.J) < 1e-8
     # and the optimal policies agree wherever the actions are not tied
-    Q = ssprisk.q_values(g.ssp, risk, fast.J)
+    Q = ssprisk.operators.q_values(g.ssp, risk, fast.J)
     Qs = np.sort(Q, axis=1)
     clear = (Qs[:, 1] - Qs[:, 0]) > 1e-6 * np.maximum(1.0, Qs[:, 0])
     assert np.array_equal(fast.policy[clear], vi.policy[clear])
@@ -154,9 +155,9 @@ def test_screened_bellman_step_is_exact_where_it_matters():
 
 
 def test_structural_symmetry_of_grids_chains_and_protocols():
-    from ssprisk.examples import chain_ssp
-    from ssprisk.linalg import structural_symmetry
-    from ssprisk.rover import RoverGrid
+    from ssprisk.model.examples import chain_ssp
+    from ssprisk.operators.linalg import structural_symmetry
+    from ssprisk.rover.grid import RoverGrid
 
     g = RoverGrid(12, 12, seed=3).ssp
     # every move can be undone, except the two into the absorbing goal: of the 4*12*11 ordered
@@ -170,10 +171,10 @@ def test_structural_symmetry_of_grids_chains_and_protocols():
 
 
 def test_auto_chooses_lu_on_protocol_like_graphs_and_amg_on_grids():
-    from ssprisk.evaluation import make_context
-    from ssprisk.examples import chain_ssp
-    from ssprisk.linalg import AMG_MIN_SYMMETRY
+    from ssprisk.model.examples import chain_ssp
+    from ssprisk.operators.linalg import AMG_MIN_SYMMETRY
     from ssprisk.risk import Expectation
+    from ssprisk.solvers.evaluation import make_context
 
     assert resolve_linear_solver("auto", AMG_MIN_UNKNOWNS, symmetry=AMG_MIN_SYMMETRY) == "amg"
     assert resolve_linear_solver("auto", AMG_MIN_UNKNOWNS, symmetry=0.0) == "direct"

@@ -25,15 +25,31 @@ def test_ci_runs_exactly_the_readme_test_command():
     assert command in ci
 
 
+def test_the_readme_is_short_and_points_to_the_docs():
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert readme.count("\n") <= 150
+    for doc in ("user_guide", "paper", "modelling", "architecture"):
+        assert f"docs/{doc}.md" in readme and (ROOT / "docs" / f"{doc}.md").exists(), doc
+
+
+def readme_blocks(heading: str) -> list[str]:
+    """The python blocks of the README's section ``heading``."""
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    section = text.split(f"## {heading}\n", 1)[1].split("\n## ", 1)[0]
+    return [block.split("```", 1)[0] for block in section.split("```python\n")[1:]]
+
+
 def test_readme_example_runs():
-    # the README's "your own MDP" example, re-run
-    import numpy as np
-
-    import ssprisk
-
-    P = np.array([[[0.5, 0.5], [0.0, 1.0]]])
-    ssp = ssprisk.SSP.from_dense(P, cost=[[1.0], [0.0]], goal=1, start=0)
-    sol = ssprisk.solve(ssp, ssprisk.CVaR(0.7))
-    assert sol.value_at() == 3.5 and sol.policy.tolist() == [0, 0] and sol.converged
-    assert not ssprisk.robust_certificate(ssp, ssprisk.CVaR(0.5)).finite
-    assert abs(ssprisk.solve_dcp(ssp, ssprisk.CVaR(0.7)).value_at() - 3.5) < 1e-6
+    # the README's "your own MDP" example, re-run as written, with what its comments say
+    scope: dict = {}
+    first, second = readme_blocks("Your own MDP")
+    exec(first, scope)
+    sol, ssprisk, ssp = scope["sol"], scope["ssprisk"], scope["ssp"]
+    assert sol.value_at() == 3.5 and sol.policy.tolist() == [0, 0] and sol.status == "optimal"
+    assert not ssprisk.robust_certificate(ssp, "cvar:0.5").finite
+    dcp = ssprisk.solve_dcp(ssp, "cvar:0.7")
+    assert dcp.status == "optimal" and abs(dcp.value_at() - 3.5) <= dcp.stats.error_bound * 3.5
+    exec(second, scope)
+    assert ssprisk.solve(scope["ssp"], "e").value_at() == 11 and ssprisk.solve(
+        scope["ssp"], "cvar:0.7"
+    ).value_at() == pytest.approx(12.5, rel=1e-12)

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 import scipy.sparse as sp
-from conftest import varied_widths
 
 import ssprisk
+from conftest import varied_widths
 from ssprisk import SSP, InvalidSSPError
-from ssprisk.examples import random_ssp
+from ssprisk.model.examples import random_ssp
 
 
 def two_state_P():
@@ -243,11 +243,11 @@ def test_check_ssp_names_the_argument():
     with pytest.raises(TypeError, match=r"ssp must be an ssprisk\.SSP"):
         ssprisk.robust_certificate(None, ssprisk.CVaR(0.3))
     with pytest.raises(TypeError, match=r"ssp must be an ssprisk\.SSP"):
-        ssprisk.check_assumption1("model")
+        ssprisk.wellposed.check_assumption1("model")
     with pytest.raises(TypeError, match="risk must be a ssprisk RiskMeasure"):
         ssprisk.robust_certificate(random_ssp(4, seed=0), 0.3)
     with pytest.raises(TypeError, match=r"ssp must be an ssprisk\.SSP"):
-        ssprisk.q_values(None, ssprisk.CVaR(0.3), np.zeros(3))
+        ssprisk.operators.q_values(None, ssprisk.CVaR(0.3), np.zeros(3))
 
 
 def test_atom_widths_and_buckets_of_a_ragged_model():
@@ -276,13 +276,13 @@ def test_atom_widths_and_buckets_of_a_ragged_model():
         flat = b.pairs
         assert np.all(ssp.atom_widths.ravel()[flat] <= b.succT.shape[0])
         assert np.array_equal(b.succT, ssp.succ.reshape(S * 2, -1)[flat, : b.succT.shape[0]].T)
-    assert ssprisk.rover.RoverGrid(6, 6, seed=0).ssp.atom_buckets is None  # uniform K: padded fast path
+    assert ssprisk.rover.grid.RoverGrid(6, 6, seed=0).ssp.atom_buckets is None  # uniform K: padded fast path
 
 
 @pytest.mark.parametrize("seed", range(5))
 def test_canonical_form_does_not_depend_on_the_slot_order(seed):
     """Rows already in order skip the sort; any slot order gives the same canonical arrays."""
-    from ssprisk.validation import canonicalize
+    from ssprisk.model.validation import canonicalize
 
     rng = np.random.default_rng(seed)
     S, A, K = 40, 3, 6

@@ -13,9 +13,16 @@ import pandas
 import pytest
 
 import ssprisk
-from ssprisk import figures
 from ssprisk.cli import main
-from ssprisk.outputs import atomic_path, read_manifest, staged_folder, verify_manifest, write_manifest, write_text
+from ssprisk.paper import figures
+from ssprisk.runtime.outputs import (
+    atomic_path,
+    read_manifest,
+    staged_folder,
+    verify_manifest,
+    write_manifest,
+    write_text,
+)
 
 
 def hidden(folder):

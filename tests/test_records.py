@@ -6,7 +6,7 @@ import pytest
 
 import ssprisk
 from ssprisk import SSP, CVaR, Expectation, InvalidSSPError, solve
-from ssprisk.records import TERMINAL
+from ssprisk.model.records import TERMINAL
 
 # a two-state problem: from "a", "fast" crashes (terminal, cost 50) w.p. 0.2 or reaches "goal"
 # at cost 1; "slow" reaches "b" at cost 2, from where "go" reaches the goal at cost 2

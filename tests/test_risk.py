@@ -4,12 +4,12 @@ import math
 
 import numpy as np
 import pytest
-from conftest import ALL_MEASURES
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.optimize import linprog, minimize_scalar
 
+from conftest import ALL_MEASURES
 from ssprisk import (
     CVaR,
     EVaR,
@@ -17,11 +17,11 @@ from ssprisk import (
     MeanSemideviation,
     RiskMeasure,
     WorstCase,
-    coherence_check,
     parse_risk,
     robust_certificate,
     solve,
 )
+from ssprisk.risk import coherence_check
 
 ALL = ALL_MEASURES
 IDS = [repr(r) for r in ALL]
@@ -481,7 +481,7 @@ class MixedMeasure(RiskMeasure):
 
 @pytest.mark.parametrize("lam", [0.25, 0.5, 1.0])
 def test_a_new_measure_needs_only_the_documented_hooks(lam):
-    from ssprisk.examples import one_state_example, random_ssp
+    from ssprisk.model.examples import one_state_example, random_ssp
 
     risk = MixedMeasure(lam)
     rng = np.random.default_rng(0)
@@ -538,7 +538,7 @@ def test_parse_risk_reads_back_every_display_name(risk):
 @pytest.mark.parametrize("seed", range(3))
 def test_bucketed_kernel_equals_the_padded_kernel(risk, seed):
     """Pairs evaluated in width buckets on trimmed atoms give the padded kernel's values."""
-    from ssprisk.operators import kernel_values
+    from ssprisk.operators.bellman import kernel_values
 
     rng = np.random.default_rng(seed)
     K, n = 40, 600

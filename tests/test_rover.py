@@ -5,7 +5,7 @@ import pytest
 
 import ssprisk
 from ssprisk import CVaR, EVaR, Expectation, solve
-from ssprisk.rover import PAPER_SIZES, PAPER_UNCERTAIN, RoverGrid, paper_grid
+from ssprisk.rover.grid import PAPER_SIZES, PAPER_UNCERTAIN, RoverGrid, paper_grid
 
 
 @pytest.mark.parametrize("model", ["uniform", "lateral"])

@@ -4,14 +4,15 @@ import numpy as np
 import pytest
 
 import ssprisk
-from ssprisk import CVaR, NewtonSettings, PISettings, VISettings, solve, status
-from ssprisk.examples import one_state_example, random_ssp
+from ssprisk import CVaR, solve, status
+from ssprisk.model.examples import one_state_example, random_ssp
+from ssprisk.solvers import NewtonSettings, PISettings, VISettings
 
 
 def test_unknown_options_are_rejected_with_the_valid_ones():
     ssp = one_state_example()
-    with pytest.raises(TypeError, match=r"unknown option\(s\) 'n_sweeps'.*valid options: .*eval_max_iter"):
-        solve(ssp, CVaR(0.7), method="pi", n_sweeps=3)
+    with pytest.raises(TypeError, match=r"unknown option\(s\) 'gauss_seidel'.*valid options: .*eval_max_iter"):
+        solve(ssp, CVaR(0.7), method="pi", gauss_seidel=True)
     with pytest.raises(TypeError, match="tolerance"):
         ssprisk.newton(ssp, CVaR(0.7), tolerance=1e-3)
     with pytest.raises(ValueError, match="unknown method"):

@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 
 from ssprisk import SSP, CVaR, Expectation, solve
-from ssprisk.rover import RoverGrid, paper_grid
-from ssprisk.simulate import exact_failure_probability, simulate, wilson_interval
+from ssprisk.montecarlo import simulate, wilson_interval
+from ssprisk.rover.analyses import exact_failure_probability
+from ssprisk.rover.grid import RoverGrid, paper_grid
 
 
 @pytest.mark.parametrize("k,n", [(39, 100), (1, 50), (500, 1000)])

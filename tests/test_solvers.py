@@ -5,14 +5,14 @@ import warnings
 import numpy as np
 import pytest
 import scipy.sparse as sp
-from conftest import RISK_IDS as RIDS
-from conftest import RISKS, rel_err
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linprog, minimize_scalar
 from scipy.sparse.csgraph import dijkstra
 
 import ssprisk
+from conftest import RISK_IDS as RIDS
+from conftest import RISKS, rel_err
 from ssprisk import (
     CVaR,
     EVaR,
@@ -20,16 +20,15 @@ from ssprisk import (
     IllPosedError,
     MeanSemideviation,
     WorstCase,
-    bellman_operator,
     brute_force,
     evaluate_policy,
     newton,
     policy_iteration,
-    policy_operator,
     solve,
     value_iteration,
 )
-from ssprisk.examples import chain_ssp, deterministic_ssp, one_state_example, random_ssp
+from ssprisk.model.examples import chain_ssp, deterministic_ssp, one_state_example, random_ssp
+from ssprisk.operators import bellman_operator, policy_operator
 
 
 # ----------------------------------------------------------------------------- closed forms
@@ -198,7 +197,8 @@ def test_greedy_policy_optimal_against_brute_force(risk, seed):
     # (iv): the greedy policy of J*, evaluated exactly, gives J*
     np.testing.assert_allclose(evaluate_policy(ssp, risk, sol.policy).J, sol.J, rtol=1e-10)
     # the best of all 2^5 stationary policies attains J* (and none beats it: it is the pointwise min)
-    best, n_finite = brute_force(ssp, risk)
+    bf = brute_force(ssp, risk)
+    best, n_finite = bf.J, bf.info["n_finite"]
     assert n_finite == 2**5  # random_ssp is well posed for every policy here
     np.testing.assert_allclose(best, sol.J, rtol=1e-10)
 
@@ -213,7 +213,8 @@ def test_brute_force_closed_forms(risk, expected, n_finite):
     1/(1 - 0.5/eps), infinite for eps <= 0.5) against b (cost 3, goal surely: value 3)."""
     P = np.array([[[0.5, 0.5], [0, 1]], [[0, 1], [0, 1]]])
     ssp = ssprisk.SSP.from_dense(P, [[1.0, 3.0], [0.0, 0.0]], goal=1, start=0)
-    best, n = brute_force(ssp, risk)
+    bf = brute_force(ssp, risk)
+    best, n = bf.J, bf.info["n_finite"]
     assert n == n_finite and best[0] == pytest.approx(expected, rel=1e-12) and best[1] == 0.0
     with pytest.raises(ValueError, match="exceed max_policies"):
         brute_force(ssp, risk, max_policies=1)
@@ -306,7 +307,7 @@ def test_newton_safeguard_on_lateral_slip_grids():
     """5x6 grids with 15% lateral slip under EVaR_0.3: some Newton steps are rejected (even
     with the non-monotone acceptance) and replaced by VI sweeps; the answer still matches
     policy iteration."""
-    from ssprisk.rover import RoverGrid
+    from ssprisk.rover.grid import RoverGrid
 
     fallbacks = []
     for seed in range(2):
@@ -325,6 +326,6 @@ def test_start_when_the_shortest_path_policy_is_not_robustly_proper(method):
     Action 1 (cost 3, goal w.p. 0.9) gives J = 3 + J/3, i.e. J* = 4.5 in closed form."""
     P = np.array([[[0.4, 0.6], [0, 1]], [[0.1, 0.9], [0, 1]]])
     ssp = ssprisk.SSP.from_dense(P, [[1.0, 3.0], [0.0, 0.0]], goal=1, start=0)
-    assert ssprisk.graph.shortest_path_policy(ssp)[0] == 0
+    assert ssprisk.operators.graph.shortest_path_policy(ssp)[0] == 0
     sol = solve(ssp, CVaR(0.3), method=method)
     assert sol.converged and sol.value_at() == pytest.approx(4.5, rel=1e-12) and sol.policy[0] == 1

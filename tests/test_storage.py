@@ -15,11 +15,11 @@ from hypothesis import strategies as st
 
 import ssprisk
 from ssprisk import SSP
-from ssprisk.atoms import RaggedAtoms, worth_bucketing
-from ssprisk.graph import robust_attractor, shortest_path_policy, zero_cost_trap
-from ssprisk.linalg import edge_system, restricted_system
-from ssprisk.operators import block_edges, policy_rows, q_values, risk_values
-from ssprisk.rover import RoverGrid
+from ssprisk.model.atoms import RaggedAtoms, worth_bucketing
+from ssprisk.operators.bellman import block_edges, policy_rows, q_values, risk_values
+from ssprisk.operators.graph import robust_attractor, shortest_path_policy, zero_cost_trap
+from ssprisk.operators.linalg import edge_system, restricted_system
+from ssprisk.rover.grid import RoverGrid
 
 RISKS = [ssprisk.Expectation(), ssprisk.CVaR(0.4), ssprisk.EVaR(0.6)]
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from ssprisk import CVaR, solve
-from ssprisk.io import from_prism
-from ssprisk.rover import paper_grid
+from ssprisk.io.storm import from_prism
+from ssprisk.rover.grid import paper_grid
 
 stormpy = pytest.importorskip("stormpy")
 files = pytest.importorskip("stormpy.examples.files")

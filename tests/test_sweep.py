@@ -13,12 +13,12 @@ import pandas as pd
 import pytest
 
 from ssprisk.api import solve
+from ssprisk.batch.sweep import RECORD_FIELDS, expand, load_results, sweep, task_key
 from ssprisk.cli import main
-from ssprisk.examples import one_state_example
+from ssprisk.model.examples import one_state_example
+from ssprisk.montecarlo import simulate
 from ssprisk.risk import CVaR
-from ssprisk.rover import RoverGrid
-from ssprisk.simulate import simulate
-from ssprisk.sweep import RECORD_FIELDS, expand, load_results, sweep, task_key
+from ssprisk.rover.grid import RoverGrid
 
 SPEC = [
     {"grid": "6x6", "map_seed": [0, 1, 2], "slip": [0.05, 0.1], "risk": ["e", "cvar:0.3", "evar:0.7"], "runs": 300},
@@ -54,7 +54,7 @@ def test_a_user_model_against_its_closed_form_and_failures_are_records():
     for eps <= p; p_loop = 1.5 raises inside the model, which becomes an error record."""
     spec = {"model": one_state_example, "p_loop": [0.2, 0.5, 1.5], "risk": ["cvar:0.4", "cvar:0.8"]}
     df = sweep(spec, executor="serial")
-    assert df.model.iloc[0] == "ssprisk.examples:one_state_example"
+    assert df.model.iloc[0] == "ssprisk.model.examples:one_state_example"
     J = {(r.p_loop, r.risk): (r.J, r.status) for r in df.itertuples()}
     assert J[(0.2, "cvar:0.4")][0] == pytest.approx(1 / (1 - 0.2 / 0.4), rel=1e-12)
     assert J[(0.5, "cvar:0.8")][0] == pytest.approx(1 / (1 - 0.5 / 0.8), rel=1e-12)
@@ -98,7 +98,7 @@ def test_a_killed_sweep_resumes_with_each_task_exactly_once(tmp_path, serial):
     out = tmp_path / "sweep"
     script = textwrap.dedent(
         f"""
-        from ssprisk.sweep import sweep
+        from ssprisk.batch.sweep import sweep
         from tests_spec import SPEC
         sweep(SPEC, executor="serial", seed=11, out={str(out)!r}, flush_every=0.0)
         """
@@ -138,7 +138,7 @@ def test_a_killed_sweep_resumes_with_each_task_exactly_once(tmp_path, serial):
         ({"grid": "4x5", "risk": "e", "slip": []}, {}, ValueError, "empty list"),
         ({"grid": "4x5", "risk": "e", "slip": [np.array([1])]}, {}, TypeError, "must be a number"),
         ({"model": lambda: None, "risk": "e"}, {}, TypeError, "module-level function"),
-        ({"model": "ssprisk.examples:nothing", "risk": "e"}, {}, ValueError, "cannot be imported"),
+        ({"model": "ssprisk.model.examples:nothing", "risk": "e"}, {}, ValueError, "cannot be imported"),
         ([{"grid": "4x5", "risk": "e"}] * 2, {}, ValueError, "same task twice"),
         ({"grid": "4x5", "risk": "e"}, {"workers": 2, "executor": "serial"}, ValueError, "local pool"),
         ({"grid": "4x5", "risk": "e"}, {"executor": "threads"}, TypeError, "executor must be"),

@@ -3,10 +3,8 @@
 import numpy as np
 import pytest
 
-from ssprisk import CVaR, EVaR, Expectation, RoverGrid, solve
-from ssprisk.rover import PAPER_SEEDS, PAPER_UNCERTAIN
-from ssprisk.simulate import collision_floor, exact_failure_probability, worst_case_chain
-from ssprisk.variants import (
+from ssprisk import CVaR, EVaR, Expectation, solve
+from ssprisk.paper.variants import (
     MODEL_VARIANTS,
     corridor_drift,
     model_panel,
@@ -14,6 +12,9 @@ from ssprisk.variants import (
     random_map_study,
     study_summary,
 )
+from ssprisk.rover import RoverGrid
+from ssprisk.rover.analyses import collision_floor, exact_failure_probability, worst_case_chain
+from ssprisk.rover.grid import PAPER_SEEDS, PAPER_UNCERTAIN
 
 RISKS = {"E": Expectation(), "CVaR_0.7": CVaR(0.7), "CVaR_0.3": CVaR(0.3), "EVaR_0.7": EVaR(0.7), "EVaR_0.3": EVaR(0.3)}
 SMALL = {k: MODEL_VARIANTS[k] for k in ("uniform 0.1 (Table 1)", "celltype 0.05", "crash C=100", "wall C=5")}

@@ -2,24 +2,23 @@
 
 import numpy as np
 import pytest
-from conftest import varied_widths
 
 import ssprisk
+from conftest import varied_widths
 from ssprisk import (
     CVaR,
     EVaR,
     Expectation,
     MeanSemideviation,
     WorstCase,
-    check_assumption1,
     evaluate_policy,
-    proposition2_bound,
     robust_certificate,
     solve,
     value_iteration,
 )
-from ssprisk.examples import chain_ssp, one_state_example, random_ssp
-from ssprisk.graph import attractor, graph_escape, robust_attractor
+from ssprisk.model.examples import chain_ssp, one_state_example, random_ssp
+from ssprisk.operators.graph import attractor, graph_escape, robust_attractor
+from ssprisk.wellposed import check_assumption1, proposition2_bound
 
 
 # ----------------------------------------------------------------------------- the one-state example
@@ -152,7 +151,7 @@ def test_certificate_verdict_agrees_with_solvers(seed):
             k = 400
             J = np.zeros(ssp.n_states)
             for _ in range(k):
-                J, _ = ssprisk.bellman_operator(ssp, risk, J)
+                J, _ = ssprisk.operators.bellman_operator(ssp, risk, J)
             off = c.offending_states
             assert J[off].min() >= k * ssp.cost[~ssp.is_goal].min() * (1 - 1e-9)
             with pytest.raises(ssprisk.ConvergenceError, match="did not reach"):
@@ -190,17 +189,17 @@ def test_bad_tau_arguments():
 
 @pytest.mark.parametrize("size", [(4, 5), (10, 10)])
 def test_bounds_hold_on_rover_grids(size):
-    from ssprisk.experiments import PAPER_RISKS
-    from ssprisk.rover import paper_grid
+    from ssprisk.paper.reproduction import PAPER_RISKS
+    from ssprisk.rover.grid import paper_grid
 
-    t = ssprisk.bound_table({"g": paper_grid(*size).ssp}, PAPER_RISKS)
+    t = ssprisk.paper.bound_table({"g": paper_grid(*size).ssp}, PAPER_RISKS)
     assert t.finite.all() and t.robust_holds.all()
     assert t.loc[t.risk == "E", "prop2_holds"].item()
 
 
 def _scan_bound(ssp, risk, tau, policy=None):
     """min over k in [tau, 2 tau + 10] of k c_bar / (1 - max_s u_k(s)), by the plain recursion."""
-    from ssprisk.operators import risk_values
+    from ssprisk.operators.bellman import risk_values
 
     u, best = (~ssp.is_goal).astype(float), np.inf
     for k in range(1, 2 * tau + 11):
@@ -270,7 +269,7 @@ def test_the_bfs_attractor_of_the_expectation_is_the_layered_one(seed):
 def test_the_evaluation_bound_lies_between_the_policys_value_and_its_tau_bound(risk, seed):
     """J* <= J_mu <= bound <= J_mu (1 + BOUND_TOL), with J_mu evaluated independently to 1e-10;
     the tau-step bound along the same policy bounds J_mu too, so it is never much tighter."""
-    from ssprisk.bounds import BOUND_TOL
+    from ssprisk.solvers.bounds import BOUND_TOL
 
     ssp = random_ssp(30, 3, 4, seed=seed)
     c = robust_certificate(ssp, risk)
@@ -317,13 +316,13 @@ def test_near_the_limit_of_double_precision_the_smaller_bound_is_taken(delta):
 def test_without_an_evaluation_the_tau_bound_is_used(monkeypatch):
     ssp = random_ssp(12, 2, 3, seed=2)
     tau = robust_certificate(ssp, CVaR(0.7), method="tau")
-    monkeypatch.setattr(ssprisk.bounds, "policy_value_bound", lambda *a, **k: (np.inf, np.inf))
+    monkeypatch.setattr(ssprisk.solvers.bounds, "policy_value_bound", lambda *a, **k: (np.inf, np.inf))
     c = robust_certificate(ssp, CVaR(0.7))
     assert c.bound_method == "tau" and c.bound == tau.bound and c.u_bar == tau.u_bar
 
 
 def test_policy_value_bound_of_an_improper_policy_is_infinite():
-    from ssprisk.bounds import policy_value_bound
+    from ssprisk.solvers.bounds import policy_value_bound
 
     # action 1 of state 0 loops forever at cost 1
     succ = np.array([[[2], [0]], [[2], [2]], [[2], [2]]])
@@ -336,7 +335,10 @@ def test_certificate_options():
     ssp = random_ssp(12, 2, 3, seed=1)
     full = robust_certificate(ssp, CVaR(0.7), all_policies=True)
     assert full.bound == min(robust_certificate(ssp, CVaR(0.7)).bound, full.all_policies_bound)
-    bare, decided = robust_certificate(ssp, CVaR(0.7), bound=False), ssprisk.finite_certificate(ssp, CVaR(0.7))
+    bare, decided = (
+        robust_certificate(ssp, CVaR(0.7), bound=False),
+        ssprisk.wellposed.finite_certificate(ssp, CVaR(0.7)),
+    )
     assert bare.bound == np.inf and bare.all_policies_finite is None and bare.bound_method == "none"
     assert np.array_equal(bare.policy, decided.policy) and np.array_equal(bare.policy, full.policy)
     assert bare.tau == full.tau and np.isnan(bare.u_bar)

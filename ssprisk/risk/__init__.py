@@ -23,7 +23,7 @@ is risk neutral and smaller :math:`\varepsilon` is more risk averse (:math:`\var
 from .base import RiskMeasure, check_level, check_risk
 from .evar import EVaR
 from .measures import CVaR, Expectation, MeanSemideviation, WorstCase
-from .spec import coherence_check, parse_risk
+from .spec import as_measure, coherence_check, parse_risk
 
 __all__ = [
     "RiskMeasure",
@@ -33,6 +33,7 @@ __all__ = [
     "WorstCase",
     "MeanSemideviation",
     "parse_risk",
+    "as_measure",
     "coherence_check",
     "check_level",
     "check_risk",

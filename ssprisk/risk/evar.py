@@ -229,8 +229,8 @@ class EVaR(RiskMeasure):
             # (bisection of the whole initial bracket would need ~50 steps).
             new = np.where(np.isfinite(raw), raw, 0.5 * (lo + hi))
             new = np.where(new >= hi, 0.5 * (logt + hi), np.where(new <= lo, 0.5 * (logt + lo), new))
-            if it >= 7:  # few columns are left by now: look for 2-cycles (p = (.15, .14, .24,
-                # .24, .25), v = (3.3, -6.1, 4.7, 7.9, -17.5), eps = 0.3 cycled for 200 steps)
+            if it >= 7:  # few columns are left by now: break Newton 2-cycles, which exist where
+                # KL(q_z || p) is convex-concave in log z (a case: tests/test_risk.py)
                 newton = np.isfinite(raw) & (raw < hi) & (raw > lo)
                 d = new - logt
                 with np.errstate(invalid="ignore"):  # prev is NaN after a bisection step

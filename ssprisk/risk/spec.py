@@ -8,7 +8,7 @@ from .base import RiskMeasure
 from .evar import EVaR
 from .measures import CVaR, Expectation, MeanSemideviation, WorstCase
 
-__all__ = ["parse_risk", "coherence_check"]
+__all__ = ["parse_risk", "as_measure", "coherence_check"]
 
 
 def parse_risk(spec: str | RiskMeasure) -> RiskMeasure:
@@ -46,6 +46,12 @@ def parse_risk(spec: str | RiskMeasure) -> RiskMeasure:
             raise ValueError(f"risk parameter in {spec!r} is not a number") from None
         return param[name](x)
     raise ValueError(f"unknown risk measure {spec!r}; use e, cvar:EPS, evar:EPS, max or msd:KAPPA")
+
+
+def as_measure(risk):
+    """``risk`` parsed by :func:`parse_risk` when it is a spec string, else as it is (the
+    solvers' :func:`~ssprisk.risk.base.check_risk` rejects what is not a measure)."""
+    return parse_risk(risk) if isinstance(risk, str) else risk
 
 
 def coherence_check(risk: RiskMeasure, *, n: int = 2000, K: int = 5, seed: int = 0) -> dict:

@@ -1,0 +1,49 @@
+"""The paper's difference-convex programs (Proposition 3), with cvxpy and dccp.
+
+Owns the sound (``"exact"``) and the paper's Appendix (``"paper"``) formulations and their
+solution by the convex-concave procedure (the math is in :mod:`ssprisk.dcp._program`). cvxpy
+and dccp load on first use, so that ``import ssprisk`` stays fast: the functions here import
+the private module that needs them when first called. May import :mod:`ssprisk.solvers` and
+everything below it.
+"""
+
+from __future__ import annotations
+
+from ssprisk.dcp.program import FORMULATIONS, DCProgram
+from ssprisk.model.mdp import SSP
+from ssprisk.risk import RiskMeasure, as_measure
+from ssprisk.solvers.settings import DCPSettings
+from ssprisk.solvers.solution import Solution
+
+__all__ = ["DCProgram", "build_dcp", "solve_dcp", "FORMULATIONS"]
+
+
+def build_dcp(ssp: SSP, risk: RiskMeasure | str, **options) -> DCProgram:
+    """Build the difference-convex program of Proposition 3 (see :func:`ssprisk.dcp._program.build_dcp`).
+
+    Options: ``formulation`` (``"exact"`` or ``"paper"``), ``upper``, ``zeta_bounds``,
+    ``solver``, ``evar_backend``. ``risk`` may be a spec such as ``"cvar:0.3"``.
+    """
+    from ssprisk.dcp import _program  # cvxpy and dccp load here, on first use
+
+    return _program.build_dcp(ssp, as_measure(risk), **options)
+
+
+def solve_dcp(ssp: SSP, risk: RiskMeasure | str, *, settings: DCPSettings | None = None, **options) -> Solution:
+    """Solve Proposition 3's program with cvxpy (risk-neutral LP) or dccp (CVaR, EVaR).
+
+    See :func:`ssprisk.dcp._program.solve_dcp` for the options and the statuses; ``risk``
+    may be a spec such as ``"cvar:0.3"``.
+
+    Examples
+    --------
+    >>> import numpy as np, ssprisk
+    >>> P = np.array([[[0.5, 0.5], [0.0, 1.0]]])
+    >>> ssp = ssprisk.SSP.from_dense(P, [[1.0], [0.0]], goal=1, start=0)
+    >>> sol = ssprisk.solve_dcp(ssp, "cvar:0.7")
+    >>> round(sol.value_at(), 6), sol.status
+    (3.5, 'optimal')
+    """
+    from ssprisk.dcp import _program  # cvxpy and dccp load here, on first use
+
+    return _program.solve_dcp(ssp, as_measure(risk), settings=settings, **options)
