@@ -280,7 +280,7 @@ def _pi_loop(
 
     Improvements are monotone up to the evaluations' accuracy, so once they gain less than
     ``tol`` everywhere, further ones only flip between policies whose values agree to that
-    accuracy, for ever (a PRISM model where they do: tests/test_io.py).
+    accuracy, for ever (a PRISM model where they do: tests/test_io_storm.py).
     """
     rec = _start(ctx, policy, tol * 1e-2, eval_iter)
     inner, J, policy = rec.n_iter, rec.J, rec.policy.copy()
