@@ -39,7 +39,18 @@ LAYERS = [
 ]
 #: The optional or heavy third-party packages that load on first use, inside functions;
 #: nothing else is imported inside a function.
-LAZY_PACKAGES = {"cvxpy", "dccp", "stormpy", "gymnasium", "dask", "distributed", "matplotlib", "pyamg"}
+LAZY_PACKAGES = {
+    "cvxpy",
+    "dccp",
+    "stormpy",
+    "gymnasium",
+    "dask",
+    "distributed",
+    "matplotlib",
+    "pyamg",
+    "pandas",
+    "pyarrow",
+}
 
 
 def module_name(path: Path) -> str:
@@ -72,7 +83,12 @@ def imports(name: str):
     tree = ast.parse(MODULES[name].read_text(encoding="utf-8"))
     funcs = [n for n in ast.walk(tree) if isinstance(n, ast.FunctionDef | ast.AsyncFunctionDef)]
     nested = {id(n) for f in funcs for n in ast.walk(f) if n is not f}
+    # imports for type checkers only never run
+    typing = [n for n in ast.walk(tree) if isinstance(n, ast.If) and getattr(n.test, "id", None) == "TYPE_CHECKING"]
+    never = {id(n) for block in typing for n in ast.walk(block)}
     for node in ast.walk(tree):
+        if id(node) in never:
+            continue
         inside = id(node) in nested
         if isinstance(node, ast.Import):
             for a in node.names:
@@ -153,8 +169,16 @@ def heavy_modules() -> set[str]:
 HEAVY = heavy_modules()
 
 
-def test_the_heavy_modules_are_the_drawing_and_the_dcp():
-    assert HEAVY == {"ssprisk.paper.figures", "ssprisk.dcp._program"}
+def test_import_ssprisk_reaches_no_heavy_module():
+    """The top-level imports of ``ssprisk``, followed module by module, meet no heavy module."""
+    seen, todo = set(), [ROOT_NAME]
+    while todo:
+        name = todo.pop()
+        if name in seen:
+            continue
+        seen.add(name)
+        todo += [t for t, _, _, inside in imports(name) if not inside and t in MODULES]
+    assert "ssprisk.api" in seen and not seen & HEAVY, sorted(seen & HEAVY)
 
 
 @pytest.mark.parametrize("name", sorted(MODULES))

@@ -95,9 +95,9 @@ import time
 from collections.abc import Callable, Iterable, Iterator
 from importlib import metadata
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from ssprisk.api import solve
 from ssprisk.model.mdp import SSP
@@ -107,6 +107,9 @@ from ssprisk.rover.analyses import collision_floor, exact_failure_probability, w
 from ssprisk.rover.grid import RoverGrid
 from ssprisk.runtime.outputs import atomic_path
 from ssprisk.runtime.progress import bar, check_progress
+
+if TYPE_CHECKING:  # annotations only: pandas loads on first use
+    import pandas
 
 __all__ = [
     "sweep",
@@ -324,8 +327,10 @@ def _parts(out: Path) -> list[Path]:
     return sorted((out / "parts").glob("part-*.parquet"))
 
 
-def load_results(out: Path | str) -> pd.DataFrame:
+def load_results(out: Path | str) -> pandas.DataFrame:
     """Every record stored under ``out`` (all sweeps run into it), one row per task key."""
+    import pandas as pd  # loads on first use: import ssprisk stays fast
+
     parts = _parts(Path(out))
     if not parts:
         return pd.DataFrame(columns=["key"])
@@ -335,6 +340,8 @@ def load_results(out: Path | str) -> pd.DataFrame:
 
 
 def _write_part(out: Path, records: list[dict]) -> None:
+    import pandas as pd  # loads on first use: import ssprisk stays fast
+
     if not records:
         return
     folder = out / "parts"
@@ -418,7 +425,7 @@ def sweep(
     resume: bool = True,
     flush_every: float = 2.0,
     progress: bool | None = None,
-) -> pd.DataFrame:
+) -> pandas.DataFrame:
     """Run every task of ``spec`` and return one record per task, in task order.
 
     Parameters
@@ -448,6 +455,8 @@ def sweep(
         Columns ``key``, the parameters, then :data:`RECORD_FIELDS`; ``attrs["reused"]`` and
         ``attrs["computed"]`` count the records taken from ``out`` and those computed now.
     """
+    import pandas as pd  # loads on first use: import ssprisk stays fast
+
     check_progress(progress)
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
@@ -499,7 +508,7 @@ def _run_jobs(executor, jobs, workers, folder, flush_every, progress, *, total, 
     return fresh
 
 
-def _in_task_order(records: pd.DataFrame, keys: Iterable[str]) -> pd.DataFrame:
+def _in_task_order(records: pandas.DataFrame, keys: Iterable[str]) -> pandas.DataFrame:
     keys = list(keys)
     order = {k: i for i, k in enumerate(keys)}
     df = records.assign(_order=records["key"].map(order)).sort_values("_order", kind="stable")
