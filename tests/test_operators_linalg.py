@@ -149,7 +149,7 @@ def test_screened_bellman_step_is_exact_where_it_matters():
     for _ in range(2):  # second pass: warm-started roots
         scr = operators.q_values(g.ssp, risk, J, screen=True, current=cur, warm=hint)
         assert np.allclose(scr.min(axis=1), full.min(axis=1), rtol=1e-13, atol=0)
-        assert np.array_equal(operators.greedy(scr, cur), operators.greedy(full, cur))
+        assert np.array_equal(operators.argmin_keep(scr, cur), operators.argmin_keep(full, cur))
         assert np.all(scr <= full * (1 + 1e-13) + 1e-13)  # screened entries are lower bounds
     assert np.isfinite(hint).mean() > 0.3
 

@@ -84,7 +84,7 @@ from dccp.utils import DCCPSettings, NonDCCPError
 from ssprisk.dcp.program import FORMULATIONS, DCProgram
 from ssprisk.errors import IllPosedError, SolverError
 from ssprisk.model.mdp import SSP
-from ssprisk.operators.bellman import greedy, q_values, relative_residual
+from ssprisk.operators.bellman import argmin_keep, q_values, sup_residual
 from ssprisk.risk import CVaR, EVaR, Expectation, RiskMeasure
 from ssprisk.runtime.progress import dccp_progress
 from ssprisk.solvers.bounds import robust_certificate
@@ -519,8 +519,8 @@ def _dcp_solution(prog: DCProgram, ssp: SSP, s: DCPSettings, cvx_status: str, n_
     Jv[ssp.is_goal] = 0.0
     Jv = np.maximum(Jv, 0.0)
     Q = q_values(ssp, risk, Jv)
-    pol = greedy(Q)
-    res = relative_residual(Jv, Q[np.arange(ssp.n_states), pol], ~ssp.is_goal)
+    pol = argmin_keep(Q)
+    res = sup_residual(Jv, Q[np.arange(ssp.n_states), pol], ~ssp.is_goal)
     at_bound = bool(np.any(Jv[~ssp.is_goal] >= prog.upper * (1 - 1e-6))) if prog.upper > 0 else False
     error_bound = _certified_error(ssp, risk, Jv, pol, s.tol)
     msg = f"dccp/cvxpy status {cvx_status} after {n_iter} iteration(s); Bellman residual {res:.2e}"

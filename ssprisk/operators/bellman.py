@@ -10,7 +10,7 @@ with :math:`J = 0` pinned on the goal. Both are monotone (Lemma 1).
 
 Every Bellman step of the package goes through :func:`risk_values` (the one place that calls
 the measure's :meth:`~ssprisk.RiskMeasure.value_kernel`), either for all pairs, for a block
-of states, or for the pairs of a policy; :func:`policy_values` adds the worst-case kernels
+of states, or for the pairs of a policy; :func:`policy_step` adds the worst-case kernels
 the exact solvers linearize with.
 """
 
@@ -30,18 +30,18 @@ __all__ = [
     "bucket_values",
     "risk_values",
     "q_values",
-    "greedy",
+    "argmin_keep",
     "greedy_policy",
     "bellman_operator",
-    "policy_values",
+    "policy_step",
     "policy_rows",
     "block_edges",
     "policy_operator",
-    "relative_residual",
+    "sup_residual",
     "bellman_residual",
 ]
 
-#: Relative tolerance of :func:`greedy`'s tie rule (a few units of round-off).
+#: Relative tolerance of :func:`argmin_keep`'s tie rule (a few units of round-off).
 TIE_RTOL = 1e-14
 
 #: The screened Bellman step (:func:`q_values` with ``screen=True``) uses the measure's cheap
@@ -260,7 +260,7 @@ def _padded_q_values(ssp: SSP, risk: RiskMeasure, J, allowed, screen: bool, curr
             qcur = ssp.cost[rows, current] + value((rows, current))
             cut = np.minimum(cut, qcur)
             need[rows, current] = True  # computed already; excluded below
-        # the margin keeps greedy's tie rule (relative TIE_RTOL) exact on screened entries
+        # the margin keeps argmin_keep's tie rule (relative TIE_RTOL) exact on screened entries
         todo = (lo <= (cut + 1e-11 * np.maximum(1.0, np.abs(cut)))[:, None]) & ~need
         Q = lo
         if current is not None:
@@ -269,7 +269,7 @@ def _padded_q_values(ssp: SSP, risk: RiskMeasure, J, allowed, screen: bool, curr
     return Q
 
 
-def greedy(Q: np.ndarray, current: np.ndarray | None = None, rtol: float = TIE_RTOL) -> np.ndarray:
+def argmin_keep(Q: np.ndarray, current: np.ndarray | None = None, rtol: float = TIE_RTOL) -> np.ndarray:
     """argmin over actions of ``Q`` (shape (S, A)); keep ``current`` where it is within ``rtol`` of the min.
 
     Keeping the incumbent on ties stops policy iteration from cycling between equally good
@@ -289,7 +289,7 @@ def greedy(Q: np.ndarray, current: np.ndarray | None = None, rtol: float = TIE_R
 
 def greedy_policy(ssp: SSP, risk: RiskMeasure, J) -> np.ndarray:
     """The greedy policy :math:`\\arg\\min_a [c(s,a) + \\sigma(J, s, T(\\cdot\\mid s,a))]` (lowest index on ties)."""
-    return greedy(q_values(ssp, risk, J))
+    return argmin_keep(q_values(ssp, risk, J))
 
 
 def bellman_operator(ssp: SSP, risk: RiskMeasure, J) -> tuple[np.ndarray, np.ndarray]:
@@ -318,11 +318,11 @@ def bellman_operator(ssp: SSP, risk: RiskMeasure, J) -> tuple[np.ndarray, np.nda
     ([2.0, 0.0], [0, 0])
     """
     Q = q_values(ssp, risk, J)
-    pol = greedy(Q)
+    pol = argmin_keep(Q)
     return Q[np.arange(ssp.n_states), pol], pol
 
 
-def policy_values(
+def policy_step(
     ssp: SSP, risk: RiskMeasure, J: np.ndarray, policy: np.ndarray, *, with_q: bool = False, warm=None
 ) -> tuple[np.ndarray, np.ndarray | None]:
     r"""``(D_mu J, q)``: the policy operator on trusted input, and optionally its worst-case kernel.
@@ -395,10 +395,10 @@ def block_edges(blocks: list, n_states: int) -> tuple[np.ndarray, np.ndarray, np
 def policy_operator(ssp: SSP, risk: RiskMeasure, J, policy) -> np.ndarray:
     """Apply :math:`\\mathfrak D_\\mu` for a stationary policy ``policy`` of shape (n_states,)."""
     J = check_values(ssp, J)
-    return policy_values(ssp, check_risk(risk), J, ssp.check_policy(policy))[0]
+    return policy_step(ssp, check_risk(risk), J, ssp.check_policy(policy))[0]
 
 
-def relative_residual(J: np.ndarray, TJ: np.ndarray, mask: np.ndarray) -> float:
+def sup_residual(J: np.ndarray, TJ: np.ndarray, mask: np.ndarray) -> float:
     r""":math:`\max_{s \in \text{mask}} |TJ(s) - J(s)| / \max(1, \max_{s\in\text{mask}} |TJ(s)|)`
     (nan or inf once the values overflow)."""
     if not mask.any():
@@ -417,4 +417,4 @@ def bellman_residual(ssp: SSP, risk: RiskMeasure, J) -> float:
     J = check_values(ssp, J)
     mask = np.isfinite(J)
     TJ, _ = bellman_operator(ssp, risk, np.where(mask, J, 0.0))
-    return relative_residual(J, TJ, mask & ~ssp.is_goal)
+    return sup_residual(J, TJ, mask & ~ssp.is_goal)

@@ -202,11 +202,11 @@ def _bound_at(ctx: SolveContext, Jh: np.ndarray, policy: np.ndarray, c_mu: float
     ssp, unk = ctx.ssp, ctx.unknown
     slack = ssp.n_successors * np.finfo(float).eps * float(np.abs(Jh[unk]).max())
     evaluated = policy  # e belongs to this policy; optimize may replace `policy` by the greedy one
-    TJmu, _ = ctx.policy_values(Jh, policy, with_q=False)
+    TJmu, _ = ctx.policy_step(Jh, policy, with_q=False)
     e = max(0.0, float((TJmu - Jh)[unk].max())) + slack
     if optimize:
         Q = q_values(ssp, ctx.risk, Jh, allowed=ctx.allowed, screen=True, current=policy, warm=ctx.warm)
-        TJ = Q.min(axis=1)  # the exact minimum, not greedy's tie rule: the bound needs D J itself
+        TJ = Q.min(axis=1)  # the exact minimum, not argmin_keep's tie rule: the bound needs D J itself
         rho = max(0.0, float((Jh - TJ)[unk].max())) + slack
         c_min = ctx.c_min
         # the greedy policy where it gains more than round-off, the evaluated one elsewhere

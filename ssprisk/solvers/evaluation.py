@@ -30,7 +30,7 @@ import numpy as np
 
 from ssprisk.errors import ConvergenceWarning, IllPosedError, warn
 from ssprisk.model.mdp import SSP, check_ssp
-from ssprisk.operators.bellman import block_edges, policy_rows, policy_values, relative_residual
+from ssprisk.operators.bellman import block_edges, policy_rows, policy_step, sup_residual
 from ssprisk.operators.graph import edge_reachers, reachers, usable_actions, zero_cost_trap
 from ssprisk.operators.linalg import (
     AMG_MIN_UNKNOWNS,
@@ -158,12 +158,12 @@ class SolveContext:
         """``J`` with ``+inf`` on the infinite states."""
         return np.where(self.finite, J, np.inf)
 
-    def policy_values(self, J: np.ndarray, policy: np.ndarray, *, with_q: bool):
-        """:func:`ssprisk.operators.bellman.policy_values` on the finite part, with the warm starts."""
+    def policy_step(self, J: np.ndarray, policy: np.ndarray, *, with_q: bool):
+        """:func:`ssprisk.operators.bellman.policy_step` on the finite part, with the warm starts."""
         rows = np.arange(self.ssp.n_states)
         warm = self.warm[rows, policy]
         with np.errstate(over="ignore", invalid="ignore"):  # overflowing values are detected by the callers
-            TJ, q = policy_values(self.ssp, self.risk, np.where(self.finite, J, 0.0), policy, with_q=with_q, warm=warm)
+            TJ, q = policy_step(self.ssp, self.risk, np.where(self.finite, J, 0.0), policy, with_q=with_q, warm=warm)
         self.warm[rows, policy] = warm
         TJ[~self.finite] = 0.0
         return TJ, q
@@ -263,7 +263,7 @@ def worst_case_solve(
 ) -> SystemSolve:
     r"""Solve :math:`(I - Q) J = c_\mu` on the unknown states; Q puts ``q`` on the policy's successors
     (the blocks of :func:`ssprisk.operators.bellman.policy_rows` with ``q`` as their probabilities, as
-    :func:`ssprisk.operators.bellman.policy_values` returns them).
+    :func:`ssprisk.operators.bellman.policy_step` returns them).
 
     ``x0`` (shape (S,)) warm-starts an iterative backend, which stops at the relative
     residual ``rtol`` (see :meth:`ssprisk.operators.linalg.AbsorbingSolver.solve`). Returns the
@@ -365,8 +365,8 @@ def evaluate(
     c_mu = float(ssp.step_cost_min[np.flatnonzero(unk), policy[unk]].min()) if unk.any() else np.inf
     flat = 0  # steps in a row that did not halve the best residual
     for it in range(1, max_iter + 1):
-        TJ, q = ctx.policy_values(J, policy, with_q=True)
-        res = relative_residual(J, TJ, unk)
+        TJ, q = ctx.policy_step(J, policy, with_q=True)
+        res = sup_residual(J, TJ, unk)
         flat = flat + 1 if residuals and res > 0.5 * min(residuals) else 0
         residuals.append(res)
         thr = ctx.target(tol, TJ, c_mu) if certified else tol
@@ -392,7 +392,7 @@ def evaluate(
             # zero costs or round-off: value-iteration sweeps, then retry
             fallbacks += 1
             for _ in range(n_sweeps):
-                J, _ = ctx.policy_values(J, policy, with_q=False)
+                J, _ = ctx.policy_step(J, policy, with_q=False)
             continue
         # round-off grows like the horizon (max J / c_min) times eps: only a larger decrease counts
         drop = max(1e-6, 1e3 * np.finfo(float).eps * float(J[unk].max()) / max(ctx.c_min, 1e-300))

@@ -40,7 +40,7 @@ import numpy as np
 
 from ssprisk.errors import ConvergenceWarning, IllPosedError, warn
 from ssprisk.model.mdp import SSP
-from ssprisk.operators.bellman import check_values, greedy, q_values, relative_residual, risk_values
+from ssprisk.operators.bellman import argmin_keep, check_values, q_values, risk_values, sup_residual
 from ssprisk.operators.graph import robust_attractor, shortest_path_policy
 from ssprisk.risk import Expectation, RiskMeasure, as_measure
 from ssprisk.solvers.certification import certify, evaluate_policy, finish
@@ -66,7 +66,7 @@ def _bellman(ctx: SolveContext, J: np.ndarray, current: np.ndarray | None = None
     with np.errstate(over="ignore", invalid="ignore"):  # overflowing values are detected by the callers
         Q = q_values(ctx.ssp, ctx.risk, Jw, allowed=ctx.allowed, screen=True, current=current, warm=ctx.warm)
     Q[~ctx.finite] = 0.0
-    pol = greedy(Q, current)
+    pol = argmin_keep(Q, current)
     return Q[np.arange(Q.shape[0]), pol], pol
 
 
@@ -223,7 +223,7 @@ def value_iteration(ssp: SSP, risk: RiskMeasure | str, *, settings: VISettings |
     for it in range(1, s.max_iter + 1):
         if blocks is None:
             TJ, _ = _bellman(ctx, J)
-            res = relative_residual(J, TJ, unk)
+            res = sup_residual(J, TJ, unk)
             J = TJ
         else:
             J_old = J.copy()
@@ -233,7 +233,7 @@ def value_iteration(ssp: SSP, risk: RiskMeasure | str, *, settings: VISettings |
                 if ctx.allowed is not None:
                     Qb = np.where(ctx.allowed[b], Qb, np.inf)
                 J[b] = Qb.min(axis=1)
-            res = relative_residual(J_old, J, unk)
+            res = sup_residual(J_old, J, unk)
         residuals.append(res)
         ctx.meter.step(res)
         if res <= ctx.target(s.tol, J):
@@ -295,7 +295,7 @@ def _pi_loop(
                 J, policy, it - 1, residuals, rec.status, rec.message, inner, broke_down=True, ran=("pi",)
             )
         TJ, new = _bellman(ctx, J, current=policy)
-        res = relative_residual(J, TJ, unk)
+        res = sup_residual(J, TJ, unk)
         residuals.append(res)
         ctx.meter.step(res)
         thr = ctx.target(tol, TJ)
@@ -395,7 +395,7 @@ def _newton_loop(ctx: SolveContext, J: np.ndarray, pol: np.ndarray, tol: float, 
     fallbacks = 0
     linear = isinstance(ctx.risk, Expectation)
     TJ, pol = _bellman(ctx, J, current=pol)
-    res = relative_residual(J, TJ, unk)
+    res = sup_residual(J, TJ, unk)
     best, budget, rejected = res, _NONMONOTONE_STEPS, 0
     best_pol, flat = pol, 0
     for it in range(1, max_iter + 1):
@@ -416,13 +416,13 @@ def _newton_loop(ctx: SolveContext, J: np.ndarray, pol: np.ndarray, tol: float, 
             return IterationRecord(
                 J, best_pol, it - 1, residuals, MAX_ITER, msg, fallbacks=fallbacks, broke_down=True, ran=("newton",)
             )
-        _, q = ctx.policy_values(J, pol, with_q=True)
+        _, q = ctx.policy_step(J, pol, with_q=True)
         rtol = forcing(res, thr)
         Jn = worst_case_solve(ctx, pol, q, x0=J, rtol=rtol).J
         accepted = False
         if Jn is not None:
             TJn, pol_n = _bellman(ctx, Jn, current=pol)
-            res_n = relative_residual(Jn, TJn, unk)
+            res_n = sup_residual(Jn, TJn, unk)
             # For a linear measure the step is a policy-iteration step: J decreases
             # monotonically to J* even when the sup-norm residual does not.
             pi_step = linear and bool(np.all(Jn <= J + 10 * rtol * max(1.0, float(np.abs(J).max()))))
@@ -441,7 +441,7 @@ def _newton_loop(ctx: SolveContext, J: np.ndarray, pol: np.ndarray, tol: float, 
             for _ in range(n_sweeps):
                 J = TJ
                 TJ, pol = _bellman(ctx, J, current=pol)
-            res = relative_residual(J, TJ, unk)
+            res = sup_residual(J, TJ, unk)
     msg = f"Newton did not reach tol={tol:g} in {max_iter} steps"
     return IterationRecord(J, best_pol, max_iter, residuals, MAX_ITER, msg, fallbacks=fallbacks, ran=("newton",))
 
