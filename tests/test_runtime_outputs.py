@@ -13,6 +13,7 @@ import pandas
 import pytest
 
 import ssprisk
+from ssprisk import cli
 from ssprisk.cli import main
 from ssprisk.paper import figures
 from ssprisk.runtime.outputs import (
@@ -84,7 +85,7 @@ def test_figures_save_interrupted_in_the_pdf_keeps_both_previous_files(tmp_path,
     assert not plt.fignum_exists(fig.number)  # closed even when interrupted
 
 
-def test_reproduce_interrupted_while_drawing_keeps_the_earlier_run(tmp_path, monkeypatch, capsys):
+def test_reproduce_interrupted_while_drawing_keeps_the_earlier_run(tmp_path, monkeypatch, capsys, quick_run):
     """A run stopped in its third figure: the outputs are staged, so every file of the earlier
     run is exactly as it was, nothing new appears, and no staging folder or temporary file is left."""
     earlier = {"table1.csv": b"earlier table\n", "bounds.png": b"earlier png", "bounds.pdf": b"earlier pdf"}
@@ -101,6 +102,10 @@ def test_reproduce_interrupted_while_drawing_keeps_the_earlier_run(tmp_path, mon
         return real(self, fname, *args, **kwargs)
 
     monkeypatch.setattr(matplotlib.figure.Figure, "savefig", interrupted)
+    # the tables as the shared quick run computed them: this test is about the staging
+    for name in ("table1", "sensitivity", "model_panel"):
+        frame = pandas.read_csv(quick_run.out / f"{name}.csv")
+        monkeypatch.setattr(cli, name, lambda *a, _frame=frame, **k: _frame.copy())
     assert main(["reproduce", "--quick", "--runs", "100", "--out", str(tmp_path)]) == 130
     assert len(calls) == 5 and "interrupted" in capsys.readouterr().err
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == earlier

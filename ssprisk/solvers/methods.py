@@ -202,8 +202,9 @@ def value_iteration(ssp: SSP, risk: RiskMeasure | str, *, settings: VISettings |
         The fields of :class:`~ssprisk.solvers.settings.VISettings`: ``J0`` (nonnegative start,
         default 0), ``tol`` (1e-8, on the relative sup-norm residual), ``max_iter``
         (100,000 sweeps), ``gauss_seidel``, ``check_wellposed``, ``certificate``,
-        ``on_failure``. Reaching ``max_iter`` gives status ``"max_iter"`` and a
-        :class:`~ssprisk.ConvergenceWarning`, never a silent answer.
+        ``on_failure``, ``fallback`` (``"pi"``, or None), ``fallback_max_iter``,
+        ``eval_max_iter``. Reaching ``max_iter`` gives status ``"max_iter"`` (a
+        :class:`~ssprisk.ConvergenceError` with ``on_failure="raise"``), never a silent answer.
 
     Returns
     -------
@@ -334,7 +335,9 @@ def policy_iteration(ssp: SSP, risk: RiskMeasure | str, *, settings: PISettings 
         The fields of :class:`~ssprisk.solvers.settings.PISettings`: ``policy0``, ``tol`` (1e-8, certified),
         ``max_iter`` (200 improvements), ``eval_max_iter`` (200 Newton steps per
         evaluation), ``linear_solver``, ``check_wellposed``, ``certificate``,
-        ``on_failure``. The default ``policy0`` is the greedy policy of the deterministic
+        ``on_failure``, and the hand-over to Newton when an exact evaluation breaks down:
+        ``fallback`` (``"newton"``, or None), ``fallback_max_iter`` (100), ``n_sweeps`` (20).
+        The default ``policy0`` is the greedy policy of the deterministic
         shortest-path distances (Dijkstra on the most likely moves), or, if its risk value is
         infinite, the robust attractor's policy; if the values of both are beyond double
         precision, the iteration begins at J = 0 with safeguarded Newton, as :func:`newton`
@@ -473,7 +476,10 @@ def newton(ssp: SSP, risk: RiskMeasure | str, *, settings: NewtonSettings | None
     **options
         The fields of :class:`~ssprisk.solvers.settings.NewtonSettings`: ``policy0``, ``tol``
         (1e-8, certified), ``max_iter`` (100 Newton steps), ``n_sweeps`` (20), ``linear_solver``,
-        ``check_wellposed``, ``certificate``, ``on_failure``.
+        ``check_wellposed``, ``certificate``, ``on_failure``, ``eval_max_iter`` (200), and the
+        hand-over to policy iteration when Newton stalls or is not certified: ``fallback``
+        (``"pi"``, or None), ``fallback_max_iter`` (200 improvements). ``stats.methods`` lists
+        what ran.
 
     Returns
     -------
