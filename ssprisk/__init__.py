@@ -15,6 +15,7 @@ domain, which load on first attribute access (``ssprisk.rover``, ``ssprisk.paper
 ``wellposed``     Assumption 1, Proposition 2, the robust finiteness certificate
 ``solvers``       VI, PI, Newton, exact evaluation, the certificate, settings, ``Solution``
 ``dcp``           the paper's difference-convex programs (cvxpy + dccp, loaded on first use)
+``static``        static VaR and CVaR of the total cost, exact (budget-augmented DPs)
 ``io``            PRISM/Storm, DRN and Gymnasium importers
 ``montecarlo``    Monte Carlo of a fixed policy and exact hitting probabilities
 ``rover``         the paper's rover grids and the analyses that need a map
@@ -42,6 +43,7 @@ from ssprisk.solvers.bounds import robust_certificate
 from ssprisk.solvers.certification import evaluate_policy
 from ssprisk.solvers.methods import brute_force, newton, policy_iteration, value_iteration
 from ssprisk.solvers.solution import Solution
+from ssprisk.static import evaluate_static, solve_static
 from ssprisk.wellposed.certificate import RobustCertificate
 
 __version__ = "0.1.0"
@@ -63,6 +65,8 @@ __all__ = [
     "brute_force",
     "evaluate_policy",
     "solve_dcp",
+    "solve_static",
+    "evaluate_static",
     "Solution",
     "status",
     "robust_certificate",
@@ -84,7 +88,7 @@ __all__ = [
 
 #: The subpackages and modules loaded on first attribute access (as scipy does).
 SUBPACKAGES = (
-    "model", "risk", "operators", "wellposed", "solvers", "dcp", "io", "montecarlo",
+    "model", "risk", "operators", "wellposed", "solvers", "dcp", "static", "io", "montecarlo",
     "rover", "batch", "paper", "runtime", "api", "cli",
 )  # fmt: skip
 

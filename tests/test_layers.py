@@ -30,6 +30,7 @@ LAYERS = [
     "ssprisk.solvers",
     "ssprisk.dcp",
     "ssprisk.api",
+    "ssprisk.static",
     "ssprisk.montecarlo",
     "ssprisk.rover",
     "ssprisk.batch",

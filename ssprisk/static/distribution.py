@@ -1,0 +1,190 @@
+r"""Budget-dependent policies and the exact distribution of the total cost they incur.
+
+A :class:`StaticPolicy` chooses its action from the state and the cost accumulated so far
+(history dependence through the remaining budget, as the optimal policies of static VaR and
+CVaR need); a stationary policy is the special case without a budget table.
+
+:func:`cost_distribution` computes the law of the total cost :math:`C` from ``ssp.start``
+exactly, level by level of the accumulated cost on the cost grid: the mass arriving at cost
+:math:`g` is moved through the free steps of that level by one sparse solve
+:math:`(I - P_0^\top) y = x` (the free part :math:`P_0` of a proper policy's kernel is
+transient), the goal's share is the probability of :math:`C = g`, and the rest moves on to
+the levels :math:`g + c`. What has not reached the goal when the propagation stops is the
+tail mass :math:`P(C > \text{max\_cost})`, reported, never dropped silently.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from ssprisk.model.mdp import SSP
+from ssprisk.static.grid import CostGrid
+
+__all__ = ["StaticPolicy", "CostDistribution", "cost_distribution"]
+
+
+@dataclass(frozen=True)
+class StaticPolicy:
+    """A policy that acts on (state, accumulated cost).
+
+    Attributes
+    ----------
+    table : ndarray of int32, shape (L, S)
+        ``table[l, s]`` is the action at ``s`` when ``l`` budget units remain
+        (``l = threshold - accumulated cost``, in units of ``1/scale``).
+    threshold : int
+        The budget at the start (the VaR or CVaR threshold :math:`b^*`, in grid units).
+    fallback : ndarray of int, shape (S,)
+        The stationary policy once the budget is spent (a risk-neutral optimal one), or beyond
+        the table.
+    scale : float
+        Costs are grid units divided by ``scale``.
+    """
+
+    table: np.ndarray = field(repr=False)
+    threshold: int
+    fallback: np.ndarray = field(repr=False)
+    scale: float = 1.0
+
+    @classmethod
+    def stationary(cls, policy, scale: float = 1.0) -> StaticPolicy:
+        """A stationary policy (e.g. a nested-risk policy) as a :class:`StaticPolicy`."""
+        pol = np.asarray(policy, dtype=np.int64)
+        return cls(np.zeros((0, pol.size), dtype=np.int32), 0, pol, float(scale))
+
+    @property
+    def is_stationary(self) -> bool:
+        return self.table.shape[0] == 0
+
+    def actions_at(self, accumulated: int) -> np.ndarray:
+        """The actions of every state after ``accumulated`` grid units of cost, shape (S,)."""
+        left = self.threshold - int(accumulated)
+        if 0 <= left < self.table.shape[0]:
+            return self.table[left]
+        return self.fallback
+
+    def action(self, state: int, accumulated_cost: float = 0.0) -> int:
+        """The action at ``state`` after ``accumulated_cost`` (in cost units) has been paid."""
+        return int(self.actions_at(round(float(accumulated_cost) * self.scale))[int(state)])
+
+
+@dataclass(frozen=True)
+class CostDistribution:
+    r"""The law of the total cost to the goal: atoms ``support`` with ``probs``, and ``tail``,
+    the probability of the costs above ``max_cost`` that were not propagated."""
+
+    support: np.ndarray
+    probs: np.ndarray
+    tail: float
+    max_cost: float
+
+    def mean(self) -> float:
+        """:math:`E[C]`, counting the tail at ``max_cost`` (a lower bound when ``tail > 0``)."""
+        return float(self.support @ self.probs + self.tail * self.max_cost)
+
+    def var(self, eps: float) -> float:
+        r""":math:`\mathrm{VaR}_\varepsilon = \min\{c : P(C \le c) \ge 1 - \varepsilon\}` (``inf``
+        when the propagated mass does not reach :math:`1 - \varepsilon`)."""
+        cdf = np.cumsum(self.probs)
+        hit = np.flatnonzero(cdf >= 1.0 - eps - 1e-14)
+        return float(self.support[hit[0]]) if hit.size else np.inf
+
+    def cvar(self, eps: float) -> float:
+        r""":math:`\mathrm{CVaR}_\varepsilon = \min_b\, b + E[(C - b)^+]/\varepsilon`
+        (Rockafellar–Uryasev; the minimum is at an atom), the tail counted at ``max_cost``: a
+        lower bound when ``tail > 0``."""
+        x = np.append(self.support, self.max_cost)
+        p = np.append(self.probs, self.tail)
+        excess = np.maximum(x[None, :] - x[:, None], 0.0) @ p
+        return float(np.min(x + excess / eps))
+
+
+def cost_distribution(
+    ssp: SSP, grid: CostGrid, policy: StaticPolicy, *, tail_tol: float = 1e-13, max_levels: int = 1_000_000
+) -> CostDistribution:
+    """The exact distribution of the total cost from ``ssp.start`` under ``policy``.
+
+    Stops once less than ``tail_tol`` of the mass is still on its way, or after ``max_levels``
+    cost levels (grid units).
+
+    Raises
+    ------
+    ValueError
+        When the policy uses an action that is unavailable or leaves the finite states, or
+        lets the process idle forever at zero cost (an improper policy: the free steps of a
+        level form a closed class).
+    """
+    S = ssp.n_states
+    ring = int(grid.steps.max()) + 1
+    pending = np.zeros((ring, S))
+    pending[0, ssp.start] = 1.0
+    support, probs = [], []
+    g = 0
+    while g < max_levels:
+        x = pending[g % ring].copy()
+        pending[g % ring] = 0.0
+        if x.any():
+            acts = policy.actions_at(g)
+            y = _through_free_steps(ssp, grid, acts, x)
+            done = float(y[ssp.is_goal].sum())
+            if done > 0:
+                support.append(g)
+                probs.append(done)
+            y[ssp.is_goal] = 0.0
+            _move_on(grid, acts, y, g, pending, ring)
+        g += 1
+        if pending.sum() < tail_tol:
+            break
+    return CostDistribution(np.asarray(support, float) / grid.scale, np.asarray(probs), float(pending.sum()),
+                            (g - 1) / grid.scale)  # fmt: skip
+
+
+def _rows(grid: CostGrid, acts: np.ndarray, states: np.ndarray):
+    a = acts[states]
+    if not np.all(grid.allowed[states, a]):
+        s = int(states[~grid.allowed[states, a]][0])
+        raise ValueError(f"the policy takes action {int(acts[s])} at state {s}, which is unavailable or can "
+                         "lead to a state from which the goal cannot be reached")  # fmt: skip
+    return grid.succ[states, a], grid.prob[states, a], grid.steps[states, a]
+
+
+def _through_free_steps(ssp: SSP, grid: CostGrid, acts: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """The mass that passes through each state on this level, :math:`(I - P_0^\\top) y = x` (on
+    the goal: the mass that ends there at this cost)."""
+    if not grid.free:  # free steps go into the goal only: no system to solve
+        states = np.flatnonzero((x > 0) & ~ssp.is_goal)
+        if not states.size:
+            return x
+        succ, prob, steps = _rows(grid, acts, states)
+        free = (steps == 0) & (prob > 0)
+        y = x.copy()
+        np.add.at(y, succ[free], (x[states, None] * prob)[free])
+        return y
+    src = np.flatnonzero(~ssp.is_goal & grid.finite)
+    succ, prob, steps = _rows(grid, acts, src)
+    free = (steps == 0) & (prob > 0)
+    if not free.any():
+        return x
+    rows = np.repeat(src, succ.shape[1])[free.ravel()]
+    P0 = sp.csr_array((prob[free], (rows, succ[free])), shape=(ssp.n_states, ssp.n_states))
+    A = (sp.eye_array(ssp.n_states, format="csr") - P0.T).tocsc()
+    with np.errstate(all="ignore"):
+        y = spla.spsolve(A, x)
+    if not np.all(np.isfinite(y)) or np.any(y < -1e-9):
+        raise ValueError("the policy lets the process idle forever at zero cost (its free steps form a closed "
+                         "class without the goal): it is not proper")  # fmt: skip
+    return np.maximum(y, 0.0)
+
+
+def _move_on(grid: CostGrid, acts: np.ndarray, y: np.ndarray, g: int, pending: np.ndarray, ring: int) -> None:
+    states = np.flatnonzero(y > 0)
+    if not states.size:
+        return
+    succ, prob, steps = _rows(grid, acts, states)
+    pay = (steps > 0) & (prob > 0)
+    mass = (y[states, None] * prob)[pay]
+    np.add.at(pending, ((g + steps[pay]) % ring, succ[pay]), mass)

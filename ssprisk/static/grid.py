@@ -1,0 +1,90 @@
+r"""The cost grid of static risk: integer step costs, the finite part, the budget's range.
+
+Static VaR and CVaR are computed exactly on states augmented with the remaining budget
+(:mod:`ssprisk.static.budget`). That needs every step cost :math:`c(s, a, s')` on a common
+grid: integer multiples of :math:`1/\text{scale}` (``cost_scale``, default 1: integer costs).
+On the grid a run's total cost takes integer values only, which is what makes the outer
+minimum of the CVaR formula attained on integer thresholds (see
+:func:`ssprisk.static.solve_static`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ssprisk.model.mdp import SSP
+
+__all__ = ["CostGrid", "cost_grid", "budget_bytes", "MAX_BUDGET_BYTES"]
+
+#: The default cap on the memory of the budget tables (values and policies of every level).
+MAX_BUDGET_BYTES = 4 * 2**30
+
+
+@dataclass(frozen=True)
+class CostGrid:
+    """The integer step costs of an SSP, restricted to the actions a proper policy can use.
+
+    Attributes
+    ----------
+    succ, prob : ndarray of shape (S, A, K)
+        The padded kernel.
+    steps : ndarray of int, shape (S, A, K)
+        ``scale`` times the step cost of each atom, an integer (0 on null atoms).
+    scale : float
+        Costs are ``steps / scale``.
+    allowed : ndarray of bool, shape (S, A)
+        Available actions all of whose successors have a finite expected cost to the goal
+        (the only ones a proper policy that reaches the goal with probability 1 can take).
+    finite : ndarray of bool, shape (S,)
+        States with a finite expected cost to the goal under some policy.
+    free : bool
+        Whether some allowed action has a zero-cost outcome that does not enter the goal
+        (then every budget level is an SSP of its own).
+    """
+
+    succ: np.ndarray
+    prob: np.ndarray
+    steps: np.ndarray
+    scale: float
+    allowed: np.ndarray
+    finite: np.ndarray
+    free: bool
+
+
+def cost_grid(ssp: SSP, J_E: np.ndarray, cost_scale: float = 1.0) -> CostGrid:
+    """The :class:`CostGrid` of ``ssp``, given its expected costs to the goal ``J_E`` (shape (S,)).
+
+    Raises
+    ------
+    ValueError
+        When a step cost times ``cost_scale`` is not an integer (naming the state, action and
+        cost, with the remedy), or ``cost_scale`` is not a positive finite number.
+    """
+    if isinstance(cost_scale, bool) or not np.isfinite(cost_scale) or not cost_scale > 0:
+        raise ValueError(f"cost_scale must be a positive finite number, got {cost_scale!r}")
+    succ, prob = ssp.succ, ssp.prob
+    step = ssp.cost[:, :, None] + (0.0 if ssp.outcome_cost is None else ssp.outcome_cost)
+    live = prob > 0
+    scaled = np.where(live, step * cost_scale, 0.0)
+    steps = np.rint(scaled)
+    bad = live & (np.abs(scaled - steps) > 1e-9 * np.maximum(1.0, np.abs(scaled)))
+    if bad.any():
+        s, a, k = (int(i) for i in np.argwhere(bad)[0])
+        raise ValueError(
+            f"static risk needs step costs on a common grid: cost_scale={cost_scale:g} times the cost "
+            f"{step[s, a, k]:.17g} of state {s}, action {a} (to state {int(succ[s, a, k])}) is not an integer; "
+            "pass cost_scale= such that every cost times it is an integer (for example 10 for costs in tenths)"
+        )
+    finite = np.isfinite(J_E)
+    allowed = ssp.available & np.all(~live | finite[succ], axis=2) & finite[:, None]
+    zero_move = live & (steps == 0) & ~ssp.is_goal[succ] & allowed[:, :, None]
+    zero_move[ssp.is_goal] = False
+    return CostGrid(succ, prob, steps.astype(np.int64), float(cost_scale), allowed, finite, bool(zero_move.any()))
+
+
+def budget_bytes(levels: int, n_states: int) -> int:
+    """Bytes of the budget tables of ``levels`` levels: one float64 value and one int32 action a
+    state and level, and the per-level gathers of the DP (about the same again)."""
+    return int(levels) * int(n_states) * 24

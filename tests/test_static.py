@@ -1,0 +1,253 @@
+"""Static VaR and CVaR of the total cost (ssprisk.static) against closed forms, an independent
+brute force over budget-dependent policies, the exact distribution of the returned policy,
+Monte Carlo, and the reduction to the expected-cost solve."""
+
+import itertools
+
+import numpy as np
+import pytest
+
+import ssprisk
+from ssprisk import SSP, solve, solve_static
+from ssprisk.static import StaticPolicy, evaluate_static, parse_static
+from ssprisk.static.distribution import cost_distribution
+from ssprisk.static.grid import cost_grid
+
+
+def geometric(p_goal: float = 0.5, cost: float = 1.0) -> SSP:
+    """One state, cost ``cost`` a step, the goal with probability ``p_goal``: C / cost is geometric."""
+    P = np.array([[[1 - p_goal, p_goal], [0.0, 1.0]]])
+    return SSP.from_dense(P, [[cost], [0.0]], goal=1, start=0)
+
+
+def geometric_law(p: float, n: int = 4000):
+    k = np.arange(1, n + 1, dtype=float)
+    return k, p * (1 - p) ** (k - 1)
+
+
+def var_of(x, px, eps):
+    return float(x[np.flatnonzero(np.cumsum(px) >= 1 - eps - 1e-14)[0]])
+
+
+def cvar_of(x, px, eps):
+    """Rockafellar-Uryasev over the atoms, an independent formula for a finite law."""
+    return float(min(b + np.maximum(x - b, 0) @ px / eps for b in x))
+
+
+@pytest.mark.parametrize("eps", [0.05, 0.1, 0.3, 0.7, 1.0])
+@pytest.mark.parametrize("p", [0.2, 0.5, 0.8])
+def test_a_markov_chain_against_its_closed_form(p, eps):
+    """One action: no choice, so the static values are those of the geometric law itself."""
+    ssp = geometric(p)
+    x, px = geometric_law(p)
+    cvar = solve_static(ssp, f"cvar:{eps}", on_failure="return")
+    assert cvar.value == pytest.approx(cvar_of(x, px, eps), rel=1e-10)
+    var = solve_static(ssp, f"var:{eps}", on_failure="return")
+    assert var.value == var_of(x, px, eps) or var.status == "optimal_inaccurate"  # ties at 1 - eps
+    assert solve_static(ssp, "e").value == pytest.approx(1 / p, rel=1e-12)
+
+
+def test_cvar_at_tail_mass_one_is_the_expectation_and_static_e_is_the_nested_e():
+    rng = np.random.default_rng(3)
+    ssp = integer_cost_mdp(rng, 6, 2)
+    e = solve(ssp, "e").value_at()
+    assert solve_static(ssp, "e").value == pytest.approx(e, rel=1e-10)
+    assert solve_static(ssp, "cvar:1").value == pytest.approx(e, rel=1e-10)
+
+
+def integer_cost_mdp(rng, S: int, A: int, *, free: bool = False) -> SSP:
+    """A random SSP with integer costs 1-3 (0 on some pairs when ``free``) and the goal S - 1."""
+    K = 3
+    succ = rng.integers(0, S, size=(S, A, K))
+    succ[:, :, 0] = np.minimum(np.arange(S)[:, None] + 1, S - 1)  # every pair can progress
+    prob = rng.dirichlet(np.ones(K), size=(S, A))
+    cost = rng.integers(1, 4, size=(S, A)).astype(float)
+    if free:
+        cost[rng.random((S, A)) < 0.3] = 0.0
+    succ[S - 1], prob[S - 1], cost[S - 1] = S - 1, np.array([1.0, 0, 0]), 0.0
+    return SSP(succ, prob, cost, goal=S - 1, start=0)
+
+
+def brute_force_static(ssp: SSP, kind: str, eps: float, levels: int):
+    """min over the threshold b and every deterministic table (budget level x state -> action) of
+    the measure of the total cost, each evaluated from its exact distribution."""
+    J_E = solve(ssp, "e")
+    grid = cost_grid(ssp, J_E.J)
+    free = np.flatnonzero(~ssp.is_goal)
+    best = np.inf
+    for table_actions in itertools.product(range(ssp.n_actions), repeat=free.size * levels):
+        table = np.zeros((levels, ssp.n_states), dtype=np.int32)
+        table[:, free] = np.reshape(table_actions, (levels, free.size))
+        for b in range(levels):
+            dist = cost_distribution(ssp, grid, StaticPolicy(table, b, J_E.policy))
+            best = min(best, dist.var(eps) if kind == "var" else dist.cvar(eps))
+    return best
+
+
+@pytest.mark.parametrize("kind", ["cvar", "var"])
+@pytest.mark.parametrize("seed", [2, 4])
+def test_the_budget_dp_is_the_best_budget_dependent_policy(kind, seed):
+    rng = np.random.default_rng(seed)
+    ssp = integer_cost_mdp(rng, 3, 2)  # two free states: 2^(2 L) tables for L budget levels
+    eps = 0.8
+    sol = solve_static(ssp, f"{kind}:{eps}", on_failure="return")
+    levels = sol.stats["levels"]
+    assert levels <= 5
+    assert sol.value == pytest.approx(brute_force_static(ssp, kind, eps, levels), rel=1e-9, abs=1e-9)
+
+
+@pytest.mark.parametrize("free", [False, True])
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_the_returned_policy_attains_the_value_and_beats_every_stationary_policy(seed, free):
+    rng = np.random.default_rng(10 + seed)
+    ssp = integer_cost_mdp(rng, 5, 2, free=free)
+    for eps in (0.1, 0.4):
+        sol = solve_static(ssp, f"cvar:{eps}", on_failure="return")
+        # achieved: the exact distribution of the returned policy has that CVaR
+        assert sol.distribution.cvar(eps) == pytest.approx(sol.value, rel=1e-9)
+        assert sol.distribution.tail < 1e-12
+        # history-dependent policies include the stationary ones
+        free_states = np.flatnonzero(~ssp.is_goal)
+        for acts in itertools.product(range(ssp.n_actions), repeat=free_states.size):
+            pol = np.zeros(ssp.n_states, dtype=np.int64)
+            pol[free_states] = acts
+            mean = ssprisk.evaluate_policy(ssp, "e", pol, on_failure="return")
+            if not mean.converged or mean.value_at() >= sol.value:
+                continue  # improper, or CVaR >= E >= the static optimum already
+            other = evaluate_static(ssp, pol, f"cvar:{eps}").value
+            assert sol.value <= other * (1 + 1e-10) + 1e-10
+
+
+def test_monte_carlo_of_the_static_policy_matches_its_exact_distribution():
+    rng = np.random.default_rng(7)
+    ssp = integer_cost_mdp(rng, 6, 2)
+    sol = solve_static(ssp, "cvar:0.2")
+    runs, total = 20_000, np.zeros(20_000)
+    sim = np.random.default_rng(0)
+    for i in range(runs):
+        s, paid = ssp.start, 0.0
+        while not ssp.is_goal[s]:
+            a = sol.policy.action(s, paid)
+            k = sim.choice(ssp.succ.shape[2], p=ssp.prob[s, a])
+            paid += ssp.cost[s, a]
+            s = ssp.succ[s, a, k]
+        total[i] = paid
+    dist = sol.distribution
+    for c in dist.support[:6]:
+        p_exact = dist.probs[dist.support == c][0]
+        p_mc = np.mean(total == c)
+        assert abs(p_mc - p_exact) <= 5 * np.sqrt(p_exact * (1 - p_exact) / runs) + 1e-3
+
+
+def test_risk_aversion_orders_the_static_values():
+    """For the optimal values: E <= CVaR_eps, CVaR grows as eps shrinks, VaR_eps <= CVaR_eps."""
+    rng = np.random.default_rng(5)
+    ssp = integer_cost_mdp(rng, 8, 3)
+    e = solve_static(ssp, "e").value
+    values = [solve_static(ssp, f"cvar:{eps}", on_failure="return").value for eps in (1.0, 0.7, 0.3, 0.1)]
+    assert values[0] == pytest.approx(e, rel=1e-10) and np.all(np.diff(values) >= -1e-9)
+    for eps in (0.7, 0.3, 0.1):
+        var = solve_static(ssp, f"var:{eps}", on_failure="return").value
+        assert var <= solve_static(ssp, f"cvar:{eps}", on_failure="return").value + 1e-9
+
+
+def test_costs_on_a_grid_of_tenths_with_cost_scale():
+    ssp, coarse = geometric(0.5, cost=0.3), geometric(0.5, cost=3.0)
+    with pytest.raises(ValueError, match=r"state 0, action 0 .*cost_scale="):
+        solve_static(ssp, "cvar:0.3")
+    fine = solve_static(ssp, "cvar:0.3", cost_scale=10)
+    assert fine.value == pytest.approx(solve_static(coarse, "cvar:0.3").value / 10, rel=1e-12)
+    assert fine.policy.action(0, 0.6) == 0
+
+
+def test_nested_and_static_values_side_by_side_on_the_rover():
+    """Nested CVaR charges every step; static CVaR the total once. On a 4x5 paper grid the nested
+    value is the larger (the adversary compounds), and the nested policy is a candidate of the
+    static problem, so its static CVaR is at least the static optimum."""
+    grid = ssprisk.rover.paper_grid(4, 5)
+    ssp = grid.ssp
+    for eps in (0.7, 0.3):
+        nested = solve(ssp, f"cvar:{eps}")
+        static = solve_static(ssp, f"cvar:{eps}")
+        of_nested = evaluate_static(ssp, nested.policy, f"cvar:{eps}")
+        assert static.converged and static.value <= of_nested.value + 1e-9
+        assert static.value <= nested.value_at() + 1e-9  # nested CVaR bounds static CVaR from above
+
+
+@pytest.mark.parametrize(
+    ("spec", "error", "match"),
+    [
+        ("cvar:0", ValueError, "eps"),
+        ("cvar:1.5", ValueError, "eps"),
+        ("cvar", ValueError, "needs the tail mass"),
+        ("e:0.3", ValueError, "no parameter"),
+        ("evar:0.3", ValueError, "not available yet"),
+        ("mean", ValueError, "unknown static risk measure"),
+        (0.3, TypeError, "static risk spec"),
+    ],
+)
+def test_bad_specs_are_named(spec, error, match):
+    with pytest.raises(error, match=match):
+        parse_static(spec)
+
+
+def test_negative_costs_a_budget_too_large_and_an_unreachable_goal_are_clear_errors():
+    with pytest.raises(ValueError, match="max_bytes"):
+        solve_static(geometric(0.01), "cvar:0.01", max_bytes=10_000)
+    P = np.array([[[1.0, 0.0], [0.0, 1.0]]])  # the start loops forever: no proper policy
+    with pytest.raises(ssprisk.IllPosedError):
+        solve_static(SSP.from_dense(P, [[1.0], [0.0]], goal=1, start=0), "cvar:0.5")
+    sol = solve_static(SSP.from_dense(P, [[1.0], [0.0]], goal=1, start=0), "cvar:0.5", on_failure="return")
+    assert sol.status == "ill_posed" and sol.value == np.inf
+
+
+FREE_STEPS_PRISM = """
+mdp
+module m
+  s : [0..3] init 0;
+  [a] s=0 -> 0.5:(s'=1) + 0.5:(s'=2);
+  [b] s=0 -> (s'=3);
+  [c] s=1 -> 0.3:(s'=0) + 0.7:(s'=3);
+  [e] s=1 -> 0.5:(s'=2) + 0.5:(s'=1);
+  [d] s=2 -> 0.6:(s'=0) + 0.4:(s'=3);
+  [f] s=3 -> (s'=3);
+endmodule
+rewards "cost"
+  [a] true : 1;
+  [b] true : 7;
+  [c] true : 0;
+  [e] true : 0;
+  [d] true : 2;
+endrewards
+label "goal" = s=3;
+"""
+
+
+def storm_quantile(path, reward: str, target: str, eps: float, name: str) -> float:
+    """Storm's quantile query: min B with Pmax(F{reward}<=B target) > 1 - eps (exact where no tie)."""
+    stormpy = pytest.importorskip("stormpy")
+    prog = stormpy.parse_prism_program(str(path))
+    prop = f'quantile(min {name}, Pmax>{1 - eps} [F{{"{reward}"}}<={name} "{target}"])'
+    props = stormpy.parse_properties(prop, prog)
+    model = stormpy.build_model(prog, props)
+    res = stormpy.model_checking(model, props[0], only_initial_states=True)
+    return float(res.get_value_vector()[model.initial_states[0]])
+
+
+@pytest.mark.parametrize("model", ["coin2", "free_steps"])
+def test_static_var_agrees_with_storms_quantile_query(model, tmp_path):
+    stormpy = pytest.importorskip("stormpy")
+    import stormpy.examples.files as files
+
+    if model == "coin2":
+        path, reward, target = files.prism_mdp_coin_2_2, "steps", "finished"
+    else:
+        path, reward, target = tmp_path / "free.nm", "cost", "goal"
+        path.write_text(FREE_STEPS_PRISM)
+    ssp = ssprisk.from_prism(path, reward=reward, target=target)
+    for i, eps in enumerate((0.5, 0.3, 0.1, 0.05)):
+        ours = solve_static(ssp, f"var:{eps}", on_failure="return")
+        if ours.status != "optimal":  # a tie at 1 - eps, where Storm's strict > and our >= differ
+            continue
+        assert ours.value == storm_quantile(path, reward, target, eps, f"B{i}"), (model, eps)
+    assert stormpy is not None
