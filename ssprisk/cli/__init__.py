@@ -1,7 +1,8 @@
 """The ``ssprisk`` command line.
 
 ``ssprisk reproduce``  Table 1 (ours next to the paper's), the paper's claims checked, and all figures.
-``ssprisk solve``      one rover grid under one risk measure, with the policy drawn as arrows.
+``ssprisk solve``      one model under one risk measure: a rover grid (its policy drawn as arrows), a PRISM
+                       file, a transitions table or a Gymnasium id; nested or static risk; ``--out`` JSON.
 ``ssprisk figures``    regenerate the figures.
 ``ssprisk sweep``      many solves from a TOML config, on a local pool or a Dask cluster; resumable.
 ``ssprisk demo``       the one-state counterexample to Proposition 2.
@@ -34,6 +35,7 @@ import pandas
 from ssprisk import __version__
 from ssprisk.api import solve
 from ssprisk.batch.sweep import expand, sweep
+from ssprisk.cli._models import UsageError, add_model_arguments, load_model, model_source, risk_for, solve_model
 from ssprisk.errors import IllPosedError
 from ssprisk.model.examples import one_state_example
 from ssprisk.montecarlo import memory_estimate
@@ -53,6 +55,7 @@ from ssprisk.rover.grid import PAPER_SEEDS, PAPER_SIZES, PAPER_UNCERTAIN, RoverG
 from ssprisk.rover.gridworld import OBSTACLE_MODES, SLIP_MODELS
 from ssprisk.runtime.outputs import MANIFEST, atomic_path, read_manifest, staged_folder, write_manifest
 from ssprisk.solvers.bounds import robust_certificate
+from ssprisk.static import parse_static
 from ssprisk.status import ILL_POSED
 from ssprisk.wellposed.certificate import finite_certificate, proposition2_bound
 
@@ -74,11 +77,16 @@ def _grid_arg(text: str) -> tuple[int, int]:
     return M, N
 
 
-def _risk_arg(text: str):
+def _risk_spec(text: str) -> str:
+    """A spec of a nested or a static measure (which one the objective needs is checked later)."""
     try:
-        return parse_risk(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
+        parse_risk(text)
+    except ValueError as nested:
+        try:
+            parse_static(text)
+        except (ValueError, TypeError):
+            raise argparse.ArgumentTypeError(str(nested)) from None
+    return text
 
 
 def _int_at_least(low: int, expected: str):
@@ -100,8 +108,7 @@ _positive_int = _int_at_least(1, "expected a positive integer")
 _seed_arg = _int_at_least(0, "seed must be a non-negative integer")
 
 
-class _UsageError(Exception):
-    """A bad argument found after parsing (exit code 2)."""
+_UsageError = UsageError  # a bad argument found after parsing (exit code 2)
 
 
 def _writable_folder(path: Path, option: str) -> Path:
@@ -182,6 +189,17 @@ def _demo(args) -> int:
 
 
 def _solve(args) -> int:
+    source = model_source(args)
+    risk = risk_for(args.risk, args.objective)
+    if args.out:
+        _writable_folder(Path(args.out).resolve().parent, "--out's folder")
+    if source != "grid":
+        ssp, description = load_model(args, source)
+        return solve_model(ssp, description, risk, args)[0]
+    return _solve_grid(args, risk)
+
+
+def _solve_grid(args, risk) -> int:
     M, N = args.grid
     if (args.obstacle_mode == "passable") != (args.collision_cost is None):
         raise _UsageError("--collision-cost goes with --obstacle-mode crash, reset or wall, and they need it")
@@ -196,12 +214,13 @@ def _solve(args) -> int:
                          progress=args.progress)  # fmt: skip
     except ValueError as exc:  # a model the arguments describe cannot be built: their error
         raise _UsageError(str(exc)) from None
-    risk = args.risk
+    mode = "" if args.collision_cost is None else f", {args.obstacle_mode} obstacles (C={args.collision_cost:g})"
+    head = f"{M}x{N} rover grid, slip {args.slip:g} ({args.slip_model}){mode}, seed {seed}"
+    if args.objective == "static" or args.out:
+        return solve_model(grid.ssp, head, risk, args)[0]
     sol = solve(grid.ssp, risk, method=args.method, on_failure="return", progress=args.progress)
     # the certificate the solver used (the DCP computes its own bound, not this verdict)
     cert = sol.certificate if sol.certificate is not None else finite_certificate(grid.ssp, risk)
-    mode = "" if args.collision_cost is None else f", {args.obstacle_mode} obstacles (C={args.collision_cost:g})"
-    head = f"{M}x{N} rover grid, slip {args.slip:g} ({args.slip_model}){mode}, seed {seed}"
     print(f"{head}, risk {risk.name}, method {args.method}")
     if sol.converged:
         print(f"J*(s0) = {sol.value_at():.10g}")
@@ -431,8 +450,9 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("solve", help="solve one rover grid under one risk measure")
     s.add_argument("--grid", type=_grid_arg, default=(10, 10), help="MxN, e.g. 10x20 (default 10x10)")
     s.add_argument(
-        "--risk", type=_risk_arg, default="cvar:0.3", help="e, cvar:EPS, evar:EPS, max or msd:KAPPA (default cvar:0.3)"
-    )
+        "--risk", type=_risk_spec, default="cvar:0.3",
+        help="nested: e, cvar:EPS, evar:EPS, max or msd:KAPPA; static: e, var:EPS, cvar:EPS (default cvar:0.3)",
+    )  # fmt: skip
     s.add_argument("--slip", type=_slip_arg, default=0.1, help="slip probability in [0, 1) (default 0.1)")
     s.add_argument(
         "--slip-model",
@@ -457,6 +477,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument("--method", choices=("newton", "pi", "vi", "dcp"), default="newton", help="solver (default newton)")
     s.add_argument("--plot", default=None, help="also write the map and policy to this PNG and a PDF (default: none)")
+    add_model_arguments(s)
     _common(s)
     s.set_defaults(func=_solve)
 
