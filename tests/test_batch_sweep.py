@@ -12,6 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+import ssprisk
 from ssprisk.api import solve
 from ssprisk.batch.sweep import RECORD_FIELDS, expand, load_results, sweep, task_key
 from ssprisk.cli import main
@@ -79,7 +80,24 @@ def test_a_dask_local_cluster_gives_identical_records(serial):
         distributed.Client(cluster) as client,
     ):
         dask = sweep(SPEC, executor=client, seed=11)
+        static_dask = sweep(STATIC_SPEC, executor=client, seed=11)
     pd.testing.assert_frame_equal(values(dask), values(serial), check_exact=True)
+    pd.testing.assert_frame_equal(values(static_dask), values(sweep(STATIC_SPEC, executor="serial", seed=11)))
+
+
+STATIC_SPEC = {"grid": "4x5", "map_seed": [0, 1], "risk": ["cvar:0.3", "var:0.3", "e"], "objective": "static"}
+
+
+def test_a_static_sweep_gives_solve_statics_values_on_the_pool():
+    df = sweep(STATIC_SPEC, workers=2, seed=11)
+    assert len(df) == 6 and (df.error == "").all() and set(df.objective) == {"static"}
+    for r in df.itertuples():
+        grid = ssprisk.rover.RoverGrid(4, 5, seed=r.map_seed, progress=False)
+        ref = ssprisk.solve_static(grid.ssp, r.risk, on_failure="return")
+        assert r.J == ref.value and r.status == ref.status and r.error_bound == ref.error_bound
+    assert np.isnan(df.fr_nominal).all()  # the map analyses are for stationary policies
+    with pytest.raises(ValueError, match="objective must be one of"):
+        expand({**STATIC_SPEC, "objective": "robust"})
 
 
 def test_records_depend_on_the_task_not_on_the_spec_order_or_the_seed_only_through_the_key(serial):

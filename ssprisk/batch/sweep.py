@@ -19,6 +19,10 @@ Your own model: ``model`` is a picklable callable (a module-level function, or i
 a keyword argument (and may be a list to sweep over).
 
 Always: ``risk`` (a spec such as ``"cvar:0.3"``, see :func:`ssprisk.parse_risk`; required),
+``objective`` (``"nested"``, the default, or ``"static"``: :func:`ssprisk.solve_static` of the
+total cost, with ``risk`` one of ``e``, ``var:EPS``, ``cvar:EPS``; its record's ``n_iter``
+counts the budget levels, and the Monte Carlo and map analyses, which are for stationary
+policies, stay empty),
 ``method`` (``"newton"``), ``tol``, ``max_iter``, ``linear_solver`` (the solver's options,
 defaults as in :func:`ssprisk.solve`), ``runs`` (Monte Carlo runs of the optimal policy,
 default 0: none), ``floor`` and ``chain`` (rover grids: also compute the collision floor of
@@ -107,6 +111,7 @@ from ssprisk.rover.analyses import collision_floor, exact_failure_probability, w
 from ssprisk.rover.grid import RoverGrid
 from ssprisk.runtime.outputs import atomic_path
 from ssprisk.runtime.progress import bar, check_progress
+from ssprisk.static import solve_static
 
 if TYPE_CHECKING:  # annotations only: pandas loads on first use
     import pandas
@@ -137,7 +142,9 @@ ROVER_KEYS = {
     "collision_cost": None,
 }
 #: Spec keys of every task: the risk measure, the solver's options, the Monte Carlo runs.
-TASK_KEYS = ("risk", "method", "tol", "max_iter", "linear_solver", "runs", "floor", "chain")
+TASK_KEYS = ("risk", "objective", "method", "tol", "max_iter", "linear_solver", "runs", "floor", "chain")
+#: The objectives of a task: nested risk (the default) or static risk of the total cost.
+OBJECTIVES = ("nested", "static")
 _SOLVER_OPTIONS = ("tol", "max_iter", "linear_solver")
 #: The result fields of a record (after the key and the parameters).
 RECORD_FIELDS = (
@@ -244,6 +251,8 @@ def _expand(spec) -> list[tuple[dict, Callable | None]]:
             axes.append([(k, _scalar(k, x)) for x in vals])
         for combo in itertools.product(*axes):
             task = dict(combo)
+            if task.get("objective", "nested") not in OBJECTIVES:
+                raise ValueError(f"objective must be one of {OBJECTIVES}, got {task['objective']!r}")
             if model is not None:
                 task = {"model": _model_name(model), **task}
             tasks.append((task, model))
@@ -298,6 +307,15 @@ def _analyses(obj, sol, params: dict, key: str, seed: int) -> dict:
     return out
 
 
+def _static_record(ssp: SSP, params: dict) -> dict:
+    """The record fields of a static task: the value, status and bound of :func:`ssprisk.solve_static`
+    (``n_iter`` counts its budget levels; the Monte Carlo and map analyses are for stationary
+    policies and stay empty)."""
+    sol = solve_static(ssp, params["risk"], tol=params.get("tol", 1e-8), on_failure="return")
+    return {"J": float(sol.value), "status": sol.status, "error_bound": float(sol.error_bound),
+            "n_iter": int(sol.stats.get("levels", 0)), "n_states": int(ssp.n_states)}  # fmt: skip
+
+
 def run_task(params: dict, key: str, seed: int, model: Callable | None = None) -> dict:
     """Run one task and return its record (see the module docstring); never raises for a task's failure."""
     t0 = time.perf_counter()
@@ -308,6 +326,11 @@ def run_task(params: dict, key: str, seed: int, model: Callable | None = None) -
     try:
         obj = _build(params, model)
         ssp = obj.ssp if isinstance(obj, RoverGrid) else obj
+        if params.get("objective", "nested") == "static":
+            out.update(_static_record(ssp, params))
+            rec.update(out)
+            rec["time_s"] = time.perf_counter() - t0
+            return rec
         opts = {k: params[k] for k in _SOLVER_OPTIONS if k in params}
         sol = solve(ssp, parse_risk(params["risk"]), method=params.get("method", "newton"), on_failure="return",
                     progress=False, **opts)  # fmt: skip
