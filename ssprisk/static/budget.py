@@ -42,13 +42,14 @@ __all__ = ["LevelTables", "shortfall_levels", "reach_levels"]
 
 @dataclass(frozen=True)
 class LevelTables:
-    """The values and optimal actions of budget levels ``0 .. n_levels - 1``.
+    """The start state's values and every state's optimal action on budget levels ``0 .. n - 1``.
 
     Attributes
     ----------
-    values : ndarray of shape (n_levels, S)
-        :math:`W_b` or :math:`R_b` (``inf`` / 0 on states with no proper policy).
-    actions : ndarray of int32, shape (n_levels, S)
+    at_start : ndarray of shape (n_levels,)
+        :math:`W_b(s_0)` or :math:`R_b(s_0)`; the other states' values are kept only for the
+        levels still needed (the last ``max step cost + 1``), so memory is the action table's.
+    actions : ndarray of int8 or int16, shape (n_levels, S)
         An optimal action on each level (0 on the goal and on infinite states).
     certified : bool
         Whether every level that was an SSP of its own was solved ``optimal`` (levels without
@@ -57,7 +58,7 @@ class LevelTables:
         How many levels needed an SSP solve.
     """
 
-    values: np.ndarray
+    at_start: np.ndarray
     actions: np.ndarray
     certified: bool
     level_solves: int
@@ -77,10 +78,12 @@ def reach_levels(grid: CostGrid, ssp: SSP, n_levels: int) -> LevelTables:
 
 def _levels(grid: CostGrid, ssp: SSP, n_levels: int, *, spent, slope: float, maximize: bool) -> LevelTables:
     """The level DP; an atom landing on level ``l < 0`` is worth ``spent + slope * l``."""
-    S = ssp.n_states
+    S, A = ssp.n_states, ssp.n_actions
     goal_value = 1.0 if maximize else 0.0
-    values = np.empty((n_levels, S))
-    actions = np.zeros((n_levels, S), dtype=np.int32)
+    ring = int(grid.steps.max()) + 1  # a level needs the levels up to max step cost below it
+    values = np.empty((ring, S))
+    at_start = np.empty(n_levels)
+    actions = np.zeros((n_levels, S), dtype=np.int8 if A <= 127 else np.int16)
     live = grid.prob > 0
     into_goal = ssp.is_goal[grid.succ]
     moving = live & ~((grid.steps == 0) & ~into_goal)  # atoms that leave the level (or end)
@@ -92,7 +95,7 @@ def _levels(grid: CostGrid, ssp: SSP, n_levels: int, *, spent, slope: float, max
         target = b - grid.steps  # the level each atom lands on, (S, A, K)
         low = target < 0
         # (a free atom's gathered value is unused; so is the goal's, whose row may be unset yet)
-        up = flat_values[np.where(low | ~moving, 0, target) * S + grid.succ]
+        up = flat_values[np.where(low | ~moving, 0, target % ring) * S + grid.succ]
         known = np.where(low, spent + slope * target, np.where(into_goal, goal_value, up))
         known = np.where(moving, known, 0.0)  # free and null atoms: weight 0, and no NaN from unset rows
         exit_part = (weight * known).sum(axis=2)  # (S, A)
@@ -108,8 +111,9 @@ def _levels(grid: CostGrid, ssp: SSP, n_levels: int, *, spent, slope: float, max
         val = np.where(grid.finite, val, 0.0 if maximize else np.inf)
         val[ssp.is_goal] = goal_value
         act[ssp.is_goal | ~grid.finite] = 0
-        values[b], actions[b] = val, act
-    return LevelTables(values, actions, certified, solves)
+        values[b % ring], actions[b] = val, act
+        at_start[b] = val[ssp.start]
+    return LevelTables(at_start, actions, certified, solves)
 
 
 def _free_level(grid: CostGrid, ssp: SSP, exit_part: np.ndarray, moving: np.ndarray, maximize: bool):

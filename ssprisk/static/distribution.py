@@ -33,7 +33,7 @@ class StaticPolicy:
 
     Attributes
     ----------
-    table : ndarray of int32, shape (L, S)
+    table : ndarray of int, shape (L, S)
         ``table[l, s]`` is the action at ``s`` when ``l`` budget units remain
         (``l = threshold - accumulated cost``, in units of ``1/scale``).
     threshold : int

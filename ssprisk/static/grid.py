@@ -84,7 +84,9 @@ def cost_grid(ssp: SSP, J_E: np.ndarray, cost_scale: float = 1.0) -> CostGrid:
     return CostGrid(succ, prob, steps.astype(np.int64), float(cost_scale), allowed, finite, bool(zero_move.any()))
 
 
-def budget_bytes(levels: int, n_states: int) -> int:
-    """Bytes of the budget tables of ``levels`` levels: one float64 value and one int32 action a
-    state and level, and the per-level gathers of the DP (about the same again)."""
-    return int(levels) * int(n_states) * 24
+def budget_bytes(levels: int, n_states: int, n_actions: int = 1, width: int = 1) -> int:
+    """Bytes of the budget DP: the action table (one byte a state and level, two from 128
+    actions on) and, per level, about ten float64 arrays of the padded kernel's size
+    (``n_actions * width`` atoms a state) for its gathers."""
+    per_action = 1 if n_actions <= 127 else 2
+    return int(levels) * int(n_states) * per_action + 10 * 8 * int(n_states) * int(n_actions) * int(width)

@@ -201,10 +201,10 @@ def solve_static(
                              sol_e.message, {"levels": 0, "level_solves": 0})  # fmt: skip
         return _finish(out, tol, on_failure, t0)
     n_levels = int(np.floor(J_E[ssp.start] * grid.scale / eps * (1 + 1e-12))) + 1
-    need = budget_bytes(n_levels, ssp.n_states)
+    need = budget_bytes(n_levels, ssp.n_states, ssp.n_actions, grid.succ.shape[2])
     if need > max_bytes:
         raise ValueError(
-            f"solve_static({spec!r}): the budget tables need about {need / 2**30:.1f} GiB ({n_levels} levels x "
+            f"solve_static({spec!r}): the budget DP needs about {need / 2**30:.1f} GiB ({n_levels} levels x "
             f"{ssp.n_states} states), above max_bytes={max_bytes / 2**30:.1f} GiB; use a coarser cost_scale, a "
             "larger tail mass, or raise max_bytes"
         )
@@ -223,13 +223,13 @@ def solve_static(
 
 def _cvar(grid, ssp, J_E, n_levels, eps, sol_e):
     tables = shortfall_levels(grid, ssp, J_E * grid.scale, n_levels)
-    objective = np.arange(n_levels) + tables.values[:, ssp.start] / eps
+    objective = np.arange(n_levels) + tables.at_start / eps
     b = int(np.argmin(objective))
     value = float(objective[b]) / grid.scale
     # the boundary values J_E are certified to a relative error_bound, and W is monotone and
     # nonexpansive in them; each level adds the round-off of one K-atom sum per state
     K = grid.succ.shape[2]
-    w_max = float(np.max(tables.values[:, ssp.start]))
+    w_max = float(np.max(tables.at_start))
     absolute = sol_e.stats.error_bound * float(np.max(J_E[grid.finite])) * grid.scale
     absolute += n_levels * K * np.finfo(float).eps * max(w_max, 1.0)
     bound = absolute / eps / max(float(objective[b]), 1e-300)
@@ -239,7 +239,7 @@ def _cvar(grid, ssp, J_E, n_levels, eps, sol_e):
 
 def _var(grid, ssp, n_levels, eps, tol):
     tables = reach_levels(grid, ssp, n_levels)
-    reach = tables.values[:, ssp.start]
+    reach = tables.at_start
     K = grid.succ.shape[2]
     slack = n_levels * K * np.finfo(float).eps + (0.0 if not grid.free else tol)
     hit = np.flatnonzero(reach >= 1.0 - eps - slack)
