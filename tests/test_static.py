@@ -251,3 +251,32 @@ def test_static_var_agrees_with_storms_quantile_query(model, tmp_path):
             continue
         assert ours.value == storm_quantile(path, reward, target, eps, f"B{i}"), (model, eps)
     assert stormpy is not None
+
+
+@pytest.mark.parametrize("mode", ["passable", "wall"])
+def test_the_static_failure_probability_of_a_stationary_policy_is_the_absorbing_chains(mode):
+    from ssprisk.rover import RoverGrid, exact_failure_probability, static_failure_probability
+
+    kw = {} if mode == "passable" else {"obstacle_mode": "wall", "collision_cost": 5}
+    grid = RoverGrid(8, 8, seed=3, **kw)
+    for risk in ("e", "cvar:0.7"):
+        pol = solve(grid.ssp, risk, on_failure="return").policy
+        assert static_failure_probability(grid, pol) == pytest.approx(exact_failure_probability(grid, pol), abs=1e-12)
+
+
+def test_the_static_failure_probability_of_a_budget_policy_against_monte_carlo():
+    from ssprisk.rover import paper_grid, static_failure_probability
+
+    grid = paper_grid(4, 5)
+    sol = solve_static(grid.ssp, "cvar:0.3")
+    exact = static_failure_probability(grid, sol.policy)
+    blocked, ssp, sim = grid.obstacle_mask(), grid.ssp, np.random.default_rng(1)
+    runs, fails = 4000, 0
+    for _ in range(runs):
+        s, paid = ssp.start, 0.0
+        while not ssp.is_goal[s] and not blocked[s]:
+            a = sol.policy.action(s, paid)
+            paid += ssp.cost[s, a]
+            s = ssp.succ[s, a, sim.choice(ssp.succ.shape[2], p=ssp.prob[s, a])]
+        fails += bool(blocked[s])
+    assert abs(fails / runs - exact) <= 5 * np.sqrt(exact * (1 - exact) / runs)

@@ -11,6 +11,7 @@ from ssprisk.rover.analyses import (
     WorstCaseChain,
     collision_floor,
     exact_failure_probability,
+    static_failure_probability,
     worst_case_chain,
 )
 from ssprisk.rover.grid import PAPER_SEEDS, PAPER_SIZES, RoverGrid, paper_grid, paper_grid_spec
@@ -22,6 +23,7 @@ __all__ = [
     "PAPER_SIZES",
     "PAPER_SEEDS",
     "exact_failure_probability",
+    "static_failure_probability",
     "collision_floor",
     "CollisionFloor",
     "worst_case_chain",

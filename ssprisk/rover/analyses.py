@@ -20,9 +20,12 @@ from ssprisk.operators.linalg import AbsorbingSolver, restricted_system
 from ssprisk.risk import Expectation
 from ssprisk.rover.grid import RoverGrid
 from ssprisk.rover.gridworld import step_targets
+from ssprisk.static.distribution import StaticPolicy, cost_distribution
+from ssprisk.static.grid import cost_grid
 
 __all__ = [
     "exact_failure_probability",
+    "static_failure_probability",
     "CollisionFloor",
     "collision_floor",
     "WorstCaseChain",
@@ -49,6 +52,26 @@ def exact_failure_probability(grid: RoverGrid, policy, obstacle_map=None) -> flo
     if blocked.shape != (ssp.n_states,):
         raise ValueError(f"obstacle_map must have shape ({ssp.n_states},)")
     return float(hitting_probability(ssp, pol, blocked, bumps=grid.bumps)[ssp.start])
+
+
+def static_failure_probability(grid: RoverGrid, policy, obstacle_map=None, *, cost_scale: float = 1.0) -> float:
+    """:func:`exact_failure_probability` of a budget-dependent policy (a
+    :class:`~ssprisk.static.StaticPolicy`, e.g. ``solve_static(grid.ssp, "cvar:0.3").policy``).
+
+    The run is followed on (state, cost so far) by :func:`ssprisk.static.distribution.cost_distribution`,
+    which ends it at the first collision (entering an obstacle of the map, or a blocked move of
+    :attr:`RoverGrid.bumps`); the probability of those ends is the failure probability. A
+    stationary policy gives :func:`exact_failure_probability`'s value (tested).
+    """
+    ssp = grid.ssp
+    blocked = grid.obstacle_mask() if obstacle_map is None else np.asarray(obstacle_map, dtype=bool)
+    if blocked.shape != (ssp.n_states,):
+        raise ValueError(f"obstacle_map must have shape ({ssp.n_states},)")
+    costs = cost_grid(ssp, solve(ssp, Expectation(), on_failure="return").J, cost_scale)
+    if not isinstance(policy, StaticPolicy):
+        policy = StaticPolicy.stationary(ssp.check_policy(policy), costs.scale)
+    dist = cost_distribution(ssp, costs, policy, fail_states=blocked, fail_atoms=grid.bumps)
+    return float(dist.failure)
 
 
 @dataclass(frozen=True)

@@ -75,12 +75,15 @@ class StaticPolicy:
 @dataclass(frozen=True)
 class CostDistribution:
     r"""The law of the total cost to the goal: atoms ``support`` with ``probs``, and ``tail``,
-    the probability of the costs above ``max_cost`` that were not propagated."""
+    the probability of the costs above ``max_cost`` that were not propagated. With failures
+    (:func:`cost_distribution`'s ``fail_states`` and ``fail_atoms``), ``failure`` is the
+    probability of a run that ends in one, and the atoms are those of the runs that do not."""
 
     support: np.ndarray
     probs: np.ndarray
     tail: float
     max_cost: float
+    failure: float = 0.0
 
     def mean(self) -> float:
         """:math:`E[C]`, counting the tail at ``max_cost`` (a lower bound when ``tail > 0``)."""
@@ -104,12 +107,21 @@ class CostDistribution:
 
 
 def cost_distribution(
-    ssp: SSP, grid: CostGrid, policy: StaticPolicy, *, tail_tol: float = 1e-13, max_levels: int = 1_000_000
+    ssp: SSP,
+    grid: CostGrid,
+    policy: StaticPolicy,
+    *,
+    tail_tol: float = 1e-13,
+    max_levels: int = 1_000_000,
+    fail_states: np.ndarray | None = None,
+    fail_atoms: np.ndarray | None = None,
 ) -> CostDistribution:
     """The exact distribution of the total cost from ``ssp.start`` under ``policy``.
 
     Stops once less than ``tail_tol`` of the mass is still on its way, or after ``max_levels``
-    cost levels (grid units).
+    cost levels (grid units). ``fail_states`` (bool, shape (S,)) and ``fail_atoms`` (bool,
+    shape (S, A, K)) end a run as a failure when it enters such a state or takes such an
+    outcome (a rover's collision); their probability is ``failure``.
 
     Raises
     ------
@@ -122,25 +134,27 @@ def cost_distribution(
     ring = int(grid.steps.max()) + 1
     pending = np.zeros((ring, S))
     pending[0, ssp.start] = 1.0
-    support, probs = [], []
+    blocked = np.zeros(S, bool) if fail_states is None else np.asarray(fail_states, bool) & ~ssp.is_goal
+    support, probs, failure = [], [], 0.0
     g = 0
     while g < max_levels:
         x = pending[g % ring].copy()
         pending[g % ring] = 0.0
         if x.any():
             acts = policy.actions_at(g)
-            y = _through_free_steps(ssp, grid, acts, x)
+            y = _through_free_steps(ssp, grid, acts, x, ssp.is_goal | blocked)
+            failure += float(y[blocked].sum())
             done = float(y[ssp.is_goal].sum())
             if done > 0:
                 support.append(g)
                 probs.append(done)
-            y[ssp.is_goal] = 0.0
-            _move_on(grid, acts, y, g, pending, ring)
+            y[ssp.is_goal | blocked] = 0.0
+            failure += _move_on(grid, acts, y, g, pending, ring, fail_atoms)
         g += 1
         if pending.sum() < tail_tol:
             break
     return CostDistribution(np.asarray(support, float) / grid.scale, np.asarray(probs), float(pending.sum()),
-                            (g - 1) / grid.scale)  # fmt: skip
+                            (g - 1) / grid.scale, failure)  # fmt: skip
 
 
 def _rows(grid: CostGrid, acts: np.ndarray, states: np.ndarray):
@@ -152,11 +166,11 @@ def _rows(grid: CostGrid, acts: np.ndarray, states: np.ndarray):
     return grid.succ[states, a], grid.prob[states, a], grid.steps[states, a]
 
 
-def _through_free_steps(ssp: SSP, grid: CostGrid, acts: np.ndarray, x: np.ndarray) -> np.ndarray:
+def _through_free_steps(ssp: SSP, grid: CostGrid, acts: np.ndarray, x: np.ndarray, absorbing) -> np.ndarray:
     """The mass that passes through each state on this level, :math:`(I - P_0^\\top) y = x` (on
-    the goal: the mass that ends there at this cost)."""
+    an ``absorbing`` state, the goal or a failure: the mass that ends there at this cost)."""
     if not grid.free:  # free steps go into the goal only: no system to solve
-        states = np.flatnonzero((x > 0) & ~ssp.is_goal)
+        states = np.flatnonzero((x > 0) & ~absorbing)
         if not states.size:
             return x
         succ, prob, steps = _rows(grid, acts, states)
@@ -164,7 +178,7 @@ def _through_free_steps(ssp: SSP, grid: CostGrid, acts: np.ndarray, x: np.ndarra
         y = x.copy()
         np.add.at(y, succ[free], (x[states, None] * prob)[free])
         return y
-    src = np.flatnonzero(~ssp.is_goal & grid.finite)
+    src = np.flatnonzero(~absorbing & grid.finite)
     succ, prob, steps = _rows(grid, acts, src)
     free = (steps == 0) & (prob > 0)
     if not free.any():
@@ -180,11 +194,18 @@ def _through_free_steps(ssp: SSP, grid: CostGrid, acts: np.ndarray, x: np.ndarra
     return np.maximum(y, 0.0)
 
 
-def _move_on(grid: CostGrid, acts: np.ndarray, y: np.ndarray, g: int, pending: np.ndarray, ring: int) -> None:
+def _move_on(grid: CostGrid, acts, y: np.ndarray, g: int, pending: np.ndarray, ring: int, fail_atoms) -> float:
+    """Move the mass of the paying outcomes to their levels; returns the mass of failing outcomes."""
     states = np.flatnonzero(y > 0)
     if not states.size:
-        return
+        return 0.0
     succ, prob, steps = _rows(grid, acts, states)
-    pay = (steps > 0) & (prob > 0)
-    mass = (y[states, None] * prob)[pay]
-    np.add.at(pending, ((g + steps[pay]) % ring, succ[pay]), mass)
+    flow = y[states, None] * prob
+    failed = 0.0
+    if fail_atoms is not None:
+        bump = fail_atoms[states, acts[states]] & (prob > 0)
+        failed = float(flow[bump].sum())
+        flow = np.where(bump, 0.0, flow)
+    pay = (steps > 0) & (flow > 0)
+    np.add.at(pending, ((g + steps[pay]) % ring, succ[pay]), flow[pay])
+    return failed
