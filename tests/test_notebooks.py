@@ -18,6 +18,7 @@ EXPECTED = [
     "05_table1_reproduction",
     "06_your_own_model",
     "07_what_the_missing_figures_decide",
+    "08_static_vs_nested",
 ]
 
 

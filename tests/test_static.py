@@ -161,9 +161,9 @@ def test_costs_on_a_grid_of_tenths_with_cost_scale():
 
 
 def test_nested_and_static_values_side_by_side_on_the_rover():
-    """Nested CVaR charges every step; static CVaR the total once. On a 4x5 paper grid the nested
-    value is the larger (the adversary compounds), and the nested policy is a candidate of the
-    static problem, so its static CVaR is at least the static optimum."""
+    """The nested policy is a candidate of the static problem, so its static CVaR is at least the
+    static optimum; and CVaR >= E for every policy. (No order between the nested and the static
+    optimum is a theorem: notebook 08 has a model where either is the larger.)"""
     grid = ssprisk.rover.paper_grid(4, 5)
     ssp = grid.ssp
     for eps in (0.7, 0.3):
@@ -171,7 +171,7 @@ def test_nested_and_static_values_side_by_side_on_the_rover():
         static = solve_static(ssp, f"cvar:{eps}")
         of_nested = evaluate_static(ssp, nested.policy, f"cvar:{eps}")
         assert static.converged and static.value <= of_nested.value + 1e-9
-        assert static.value <= nested.value_at() + 1e-9  # nested CVaR bounds static CVaR from above
+        assert static.value >= solve(ssp, "e").value_at() - 1e-9
 
 
 @pytest.mark.parametrize(

@@ -126,6 +126,12 @@ class StaticSolution:
         return self.status in CONVERGED
 
 
+def _expected_certified(sol_e, tol: float) -> bool:
+    """The risk-neutral values are certified where they are finite (``ill_posed``: some state the
+    start may never reach, such as a walled-in cell, has an infinite value)."""
+    return (sol_e.converged or sol_e.status == ILL_POSED) and sol_e.stats.error_bound <= tol
+
+
 def _expected(ssp: SSP, on_failure: str):
     sol = solve(ssp, "e", on_failure="return")
     if not np.isfinite(sol.J[ssp.start]):
@@ -196,7 +202,7 @@ def solve_static(
         return StaticSolution(np.inf, ILL_POSED, np.inf, np.nan, fallback, empty, spec, sol_e.message)
     if kind == "e":
         dist = cost_distribution(ssp, grid, fallback, tail_tol=tail_tol)
-        status = OPTIMAL if sol_e.converged and sol_e.stats.error_bound <= tol else OPTIMAL_INACCURATE
+        status = OPTIMAL if _expected_certified(sol_e, tol) else OPTIMAL_INACCURATE
         out = StaticSolution(float(J_E[ssp.start]), status, sol_e.stats.error_bound, np.nan, fallback, dist, spec,
                              sol_e.message, {"levels": 0, "level_solves": 0})  # fmt: skip
         return _finish(out, tol, on_failure, t0)
@@ -214,7 +220,7 @@ def solve_static(
         value, b, tables, bound, msg = _var(grid, ssp, n_levels, eps, tol)
     policy = StaticPolicy(tables.actions, b, sol_e.policy, grid.scale)
     dist = cost_distribution(ssp, grid, policy, tail_tol=tail_tol)
-    certified = tables.certified and sol_e.converged and bound <= tol
+    certified = tables.certified and _expected_certified(sol_e, tol) and bound <= tol
     stats = {"levels": n_levels, "level_solves": tables.level_solves}
     out = StaticSolution(value, OPTIMAL if certified else OPTIMAL_INACCURATE, bound, b / grid.scale, policy, dist,
                          spec, msg, stats)  # fmt: skip
