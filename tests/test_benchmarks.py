@@ -19,6 +19,7 @@ BENCHMARKS = [
     "storm",
     "certificate",
     "memory",
+    "static",
 ]
 
 
