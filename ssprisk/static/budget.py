@@ -56,12 +56,16 @@ class LevelTables:
         free steps are exact Bellman steps, up to round-off).
     level_solves : int
         How many levels needed an SSP solve.
+    level_error : float
+        The sum over those levels of their certified absolute errors: the DP is monotone and
+        nonexpansive in the values it reads, so this bounds their effect on every value.
     """
 
     at_start: np.ndarray
     actions: np.ndarray
     certified: bool
     level_solves: int
+    level_error: float = 0.0
 
 
 def shortfall_levels(grid: CostGrid, ssp: SSP, J_E: np.ndarray, n_levels: int) -> LevelTables:
@@ -90,7 +94,7 @@ def _levels(grid: CostGrid, ssp: SSP, n_levels: int, *, spent, slope: float, max
     weight = np.where(moving, grid.prob, 0.0)
     flat_values = values.reshape(-1)
     worst = -np.inf if maximize else np.inf
-    certified, solves = True, 0
+    certified, solves, error = True, 0, 0.0
     for b in range(n_levels):
         target = b - grid.steps  # the level each atom lands on, (S, A, K)
         low = target < 0
@@ -100,8 +104,9 @@ def _levels(grid: CostGrid, ssp: SSP, n_levels: int, *, spent, slope: float, max
         known = np.where(moving, known, 0.0)  # free and null atoms: weight 0, and no NaN from unset rows
         exit_part = (weight * known).sum(axis=2)  # (S, A)
         if grid.free:
-            level, ok = _free_level(grid, ssp, exit_part, moving, maximize)
+            level, ok, err = _free_level(grid, ssp, exit_part, moving, maximize)
             certified &= ok
+            error += err
             solves += 1
         else:
             level = exit_part
@@ -113,7 +118,7 @@ def _levels(grid: CostGrid, ssp: SSP, n_levels: int, *, spent, slope: float, max
         act[ssp.is_goal | ~grid.finite] = 0
         values[b % ring], actions[b] = val, act
         at_start[b] = val[ssp.start]
-    return LevelTables(at_start, actions, certified, solves)
+    return LevelTables(at_start, actions, certified, solves, error)
 
 
 def _free_level(grid: CostGrid, ssp: SSP, exit_part: np.ndarray, moving: np.ndarray, maximize: bool):
@@ -131,9 +136,9 @@ def _free_level(grid: CostGrid, ssp: SSP, exit_part: np.ndarray, moving: np.ndar
     succ = np.concatenate([succ, np.full((1, A, K), exit_state)], axis=0)
     prob = np.concatenate([prob, np.zeros((1, A, K))], axis=0)
     prob[exit_state, :, 0] = 1.0
-    for g in np.flatnonzero(goal):  # goal rows: absorbing, free
-        succ[g], prob[g] = g, 0.0
-        prob[g, :, 0] = 1.0
+    succ[: goal.size][goal] = np.flatnonzero(goal)[:, None, None]  # goal rows: absorbing, free
+    prob[: goal.size][goal] = 0.0
+    prob[np.flatnonzero(goal), :, 0] = 1.0
     cost = np.concatenate([np.where(goal[:, None], 0.0, cost), np.zeros((1, A))], axis=0)
     available = np.concatenate([grid.allowed | goal[:, None], np.ones((1, A), bool)], axis=0)
     level = SSP(succ, prob, cost, goal=[*np.flatnonzero(goal), exit_state], start=int(ssp.start),
@@ -146,4 +151,5 @@ def _free_level(grid: CostGrid, ssp: SSP, exit_part: np.ndarray, moving: np.ndar
     stay = np.where(moving, 0.0, grid.prob * J[:S][grid.succ]).sum(axis=2)
     Q = cost[:S] + stay
     total = exit_mass + (grid.prob * ~moving).sum(axis=2)  # 1 on available actions
-    return (total - Q if maximize else Q), sol.status in CONVERGED
+    error = float(sol.stats.error_bound) * float(np.max(np.abs(J), initial=0.0))  # absolute, on this level
+    return (total - Q if maximize else Q), sol.status in CONVERGED, error

@@ -217,7 +217,7 @@ def solve_static(
     if kind == "cvar":
         value, b, tables, bound, msg = _cvar(grid, ssp, J_E, n_levels, eps, sol_e)
     else:
-        value, b, tables, bound, msg = _var(grid, ssp, n_levels, eps, tol)
+        value, b, tables, bound, msg = _var(grid, ssp, n_levels, eps)
     policy = StaticPolicy(tables.actions, b, sol_e.policy, grid.scale)
     dist = cost_distribution(ssp, grid, policy, tail_tol=tail_tol)
     certified = tables.certified and _expected_certified(sol_e, tol) and bound <= tol
@@ -237,17 +237,17 @@ def _cvar(grid, ssp, J_E, n_levels, eps, sol_e):
     K = grid.succ.shape[2]
     w_max = float(np.max(tables.at_start))
     absolute = sol_e.stats.error_bound * float(np.max(J_E[grid.finite])) * grid.scale
-    absolute += n_levels * K * np.finfo(float).eps * max(w_max, 1.0)
+    absolute += n_levels * K * np.finfo(float).eps * max(w_max, 1.0) + tables.level_error
     bound = absolute / eps / max(float(objective[b]), 1e-300)
     msg = f"static CVaR_{eps:g}: b* = {b / grid.scale:g}, {n_levels} budget levels"
     return value, b, tables, bound, msg
 
 
-def _var(grid, ssp, n_levels, eps, tol):
+def _var(grid, ssp, n_levels, eps):
     tables = reach_levels(grid, ssp, n_levels)
     reach = tables.at_start
     K = grid.succ.shape[2]
-    slack = n_levels * K * np.finfo(float).eps + (0.0 if not grid.free else tol)
+    slack = n_levels * K * np.finfo(float).eps + tables.level_error
     hit = np.flatnonzero(reach >= 1.0 - eps - slack)
     b = int(hit[0]) if hit.size else n_levels - 1
     clear = reach[b] >= 1.0 - eps + slack and (b == 0 or reach[b - 1] < 1.0 - eps - slack)
