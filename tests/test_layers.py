@@ -51,7 +51,15 @@ LAZY_PACKAGES = {
     "pyamg",
     "pandas",
     "pyarrow",
+    # these two bring scipy.linalg, a sixth of the time of import ssprisk
+    "scipy.sparse.csgraph",
+    "scipy.sparse.linalg",
 }
+
+
+def lazy(module: str) -> bool:
+    """Whether ``module`` is one of :data:`LAZY_PACKAGES` or inside one."""
+    return any(module == p or module.startswith(p + ".") for p in LAZY_PACKAGES)
 
 
 def module_name(path: Path) -> str:
@@ -159,7 +167,7 @@ def test_private_modules_stay_inside_their_package():
 def heavy_modules() -> set[str]:
     """Modules whose top level imports a lazy package, directly or through another such module."""
     top = {n: {t for t, _, _, inside in imports(n) if not inside} for n in MODULES}
-    heavy = {n for n, ts in top.items() if any(t.partition(".")[0] in LAZY_PACKAGES for t in ts)}
+    heavy = {n for n, ts in top.items() if any(lazy(t) for t in ts)}
     while True:
         more = {n for n, ts in top.items() if ts & heavy} - heavy
         if not more:
@@ -188,14 +196,15 @@ def test_no_imports_inside_functions(name):
     these load on first use; every other import is at the top, where cycles cannot hide."""
     for target, _, node, inside in imports(name):
         if inside:
-            ok = target.partition(".")[0] in LAZY_PACKAGES or target in HEAVY
+            ok = lazy(target) or target in HEAVY
             assert ok, f"{name}:{node.lineno} imports {target} inside a function"
 
 
 def test_import_ssprisk_loads_no_heavy_package():
-    code = f"import sys, ssprisk; print(sorted({{m.partition('.')[0] for m in sys.modules}} & {LAZY_PACKAGES!r}))"
+    code = "import sys, ssprisk; print(' '.join(sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
-    assert out.strip() == "[]", f"import ssprisk loads {out.strip()}"
+    loaded = sorted(m for m in out.split() if lazy(m))
+    assert not loaded, f"import ssprisk loads {loaded[:10]}"
 
 
 @pytest.mark.parametrize("name", sorted(MODULES))

@@ -21,7 +21,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.csgraph as csgraph
 
 from ssprisk.model.atoms import segment_positions
 from ssprisk.model.mdp import SSP, check_ssp
@@ -75,6 +74,8 @@ def edge_reachers(tail: np.ndarray, head: np.ndarray, src: np.ndarray, targets: 
 
 
 def _reverse_search(tail: np.ndarray, head: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    import scipy.sparse.csgraph as csgraph  # on first use: import ssprisk stays fast
+
     S = targets.size
     # reverse edges head -> tail, plus a super node S -> every goal
     r = np.concatenate([head, np.full(int(targets.sum()), S)])
@@ -190,6 +191,8 @@ def reach_attractor(ssp: SSP, allowed: np.ndarray | None = None) -> Attractor:
     mass outside the earlier layers, then the lowest action. The expectation's robust
     attractor (its envelope is the nominal kernel) is this one.
     """
+    import scipy.sparse.csgraph as csgraph  # on first use: import ssprisk stays fast
+
     S, A = ssp.n_states, ssp.n_actions
     allowed = ssp.available if allowed is None else allowed & ssp.available
     allowed = allowed & ~ssp.is_goal[:, None]
@@ -311,6 +314,8 @@ def shortest_path_policy(ssp: SSP, allowed: np.ndarray | None = None) -> np.ndar
     the action minimizing the one-step look-ahead c(s, a) + E[d(s')]. On rover-like maps this
     is close to the optimal policy, for a cost of O(S log S).
     """
+    import scipy.sparse.csgraph as csgraph  # on first use: import ssprisk stays fast
+
     S, A = ssp.n_states, ssp.n_actions
     ok = ssp.available.copy() if allowed is None else allowed & ssp.available
     ok &= ~ssp.is_goal[:, None]

@@ -53,8 +53,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.csgraph as csgraph
-import scipy.sparse.linalg as spla
 
 __all__ = [
     "LINEAR_SOLVERS",
@@ -336,6 +334,8 @@ def scc_order(A) -> np.ndarray | None:
     >>> scc_order(A).tolist()  # state 1 first: 0 and 2 depend on it
     [1, 0, 2]
     """
+    import scipy.sparse.csgraph as csgraph  # on first use: import ssprisk stays fast
+
     _, lab = csgraph.connected_components(A, directed=True, connection="strong")
     sizes = np.bincount(lab)
     if float(np.square(sizes, dtype=np.float64).sum()) > A.nnz:
@@ -348,6 +348,8 @@ def scc_order(A) -> np.ndarray | None:
 
 
 def _direct(A, b: np.ndarray) -> np.ndarray:
+    import scipy.sparse.linalg as spla  # on first use: import ssprisk stays fast
+
     with warnings.catch_warnings():
         warnings.simplefilter("error", spla.MatrixRankWarning)
         try:
@@ -471,6 +473,8 @@ class AbsorbingSolver:
         self.amg_setups += 1
 
     def _bicgstab(self, Ar, b, x, target) -> np.ndarray | None:
+        import scipy.sparse.linalg as spla  # on first use: import ssprisk stays fast
+
         count = [0]
 
         def tick(_xk):

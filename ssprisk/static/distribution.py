@@ -19,7 +19,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from ssprisk.model.mdp import SSP
 from ssprisk.static.grid import CostGrid
@@ -169,6 +168,8 @@ def _rows(grid: CostGrid, acts: np.ndarray, states: np.ndarray):
 def _through_free_steps(ssp: SSP, grid: CostGrid, acts: np.ndarray, x: np.ndarray, absorbing) -> np.ndarray:
     """The mass that passes through each state on this level, :math:`(I - P_0^\\top) y = x` (on
     an ``absorbing`` state, the goal or a failure: the mass that ends there at this cost)."""
+    import scipy.sparse.linalg as spla  # on first use: import ssprisk stays fast
+
     if not grid.free:  # free steps go into the goal only: no system to solve
         states = np.flatnonzero((x > 0) & ~absorbing)
         if not states.size:
