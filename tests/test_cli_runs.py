@@ -31,12 +31,12 @@ DATA_FILES = ("table1.csv", "table1.md", "sensitivity.csv", "claims.csv", "model
 
 
 @pytest.fixture(scope="module")
-def two_runs(tmp_path_factory, quick_run):
+def two_runs(tmp_path_factory, request):
     """Two independent quick runs into fresh folders: the session's shared run (read only) and one
-    of this module's own."""
+    of this module's own, computed first, so that it runs while another worker computes the shared one."""
     second = tmp_path_factory.mktemp("run1")
     assert main([*QUICK, "--out", str(second)]) == 0
-    return [quick_run.out, second]
+    return [request.getfixturevalue("quick_run").out, second]
 
 
 def digests(folder):
