@@ -280,3 +280,28 @@ def test_the_static_failure_probability_of_a_budget_policy_against_monte_carlo()
             s = ssp.succ[s, a, sim.choice(ssp.succ.shape[2], p=ssp.prob[s, a])]
         fails += bool(blocked[s])
     assert abs(fails / runs - exact) <= 5 * np.sqrt(exact * (1 - exact) / runs)
+
+
+def zero_cost_cycle_mdp() -> SSP:
+    """States 0 and 1 swap at cost 0; from 0, a cost-1 step reaches the goal with probability 1/2
+    (else back to 0); from 1, a cost-4 step reaches it surely. Idling in the swap forever is no
+    candidate; the best budget-dependent policies mix the two exits."""
+    succ = np.array([[[1, 1], [2, 0]], [[0, 0], [2, 2]], [[2, 2], [2, 2]]])
+    prob = np.array([[[1, 0], [0.5, 0.5]], [[1, 0], [1, 0]], [[1, 0], [1, 0]]])
+    return SSP(succ, prob, [[0.0, 1.0], [0.0, 4.0], [0.0, 0.0]], goal=2, start=0)
+
+
+@pytest.mark.filterwarnings("ignore::ssprisk.ConvergenceWarning")
+@pytest.mark.parametrize(
+    ("spec", "expected"),
+    # by hand: the geometric exit (C = k w.p. 2^-k), the sure exit (C = 4), or k tries then the sure one
+    [("cvar:0.5", 3.0), ("cvar:0.2", 4.0), ("var:0.3", 2.0), ("var:0.6", 1.0), ("var:0.05", 4.0)],
+)
+def test_zero_cost_cycles_are_no_candidates(spec, expected):
+    sol = solve_static(zero_cost_cycle_mdp(), spec, on_failure="return")
+    assert sol.value == pytest.approx(expected, rel=1e-9)
+    kind, eps = parse_static(spec)
+    dist = sol.distribution  # the returned policy leaves the free cycle: its distribution exists
+    assert (dist.cvar(eps) if kind == "cvar" else dist.var(eps)) == pytest.approx(expected, rel=1e-9)
+    # the levels' SSPs have zero-cost cycles, which the solvers do not certify yet (issue #29)
+    assert sol.status == "optimal_inaccurate"

@@ -103,15 +103,15 @@ def _levels(grid: CostGrid, ssp: SSP, n_levels: int, *, spent, slope: float, max
         known = np.where(low, spent + slope * target, np.where(into_goal, goal_value, up))
         known = np.where(moving, known, 0.0)  # free and null atoms: weight 0, and no NaN from unset rows
         exit_part = (weight * known).sum(axis=2)  # (S, A)
+        level = np.where(grid.allowed, exit_part, worst)
+        act = np.argmax(level, axis=1) if maximize else np.argmin(level, axis=1)
         if grid.free:
-            level, ok, err = _free_level(grid, ssp, exit_part, moving, maximize)
+            # the level's own SSP: its policy, not an argmin of Q, which could pick a free cycle on a tie
+            level, ok, err, act = _free_level(grid, ssp, exit_part, moving, maximize)
+            level = np.where(grid.allowed, level, worst)
             certified &= ok
             error += err
             solves += 1
-        else:
-            level = exit_part
-        level = np.where(grid.allowed, level, worst)
-        act = np.argmax(level, axis=1) if maximize else np.argmin(level, axis=1)
         val = level[np.arange(S), act]
         val = np.where(grid.finite, val, 0.0 if maximize else np.inf)
         val[ssp.is_goal] = goal_value
@@ -124,7 +124,8 @@ def _levels(grid: CostGrid, ssp: SSP, n_levels: int, *, spent, slope: float, max
 def _free_level(grid: CostGrid, ssp: SSP, exit_part: np.ndarray, moving: np.ndarray, maximize: bool):
     """Q-values (S, A) of a level with free steps: the expected-cost SSP whose free atoms stay on
     the level and whose other atoms exit with their known values (for ``maximize``, the loss
-    ``1 - R`` is minimized instead); returns (Q, whether the solve was certified)."""
+    ``1 - R`` is minimized instead); returns (Q, whether the solve was certified, its absolute
+    error, the solver's policy, which leaves the level with probability 1)."""
     S, A, K = grid.succ.shape
     exit_state = S  # one extra absorbing state collects every exit
     succ = np.where(moving, exit_state, grid.succ)
@@ -152,4 +153,5 @@ def _free_level(grid: CostGrid, ssp: SSP, exit_part: np.ndarray, moving: np.ndar
     Q = cost[:S] + stay
     total = exit_mass + (grid.prob * ~moving).sum(axis=2)  # 1 on available actions
     error = float(sol.stats.error_bound) * float(np.max(np.abs(J), initial=0.0))  # absolute, on this level
-    return (total - Q if maximize else Q), sol.status in CONVERGED, error
+    # the solver's policy is robustly proper: it leaves the level with probability 1
+    return (total - Q if maximize else Q), sol.status in CONVERGED, error, sol.policy[:S].copy()

@@ -247,9 +247,11 @@ def _var(grid, ssp, n_levels, eps):
     tables = reach_levels(grid, ssp, n_levels)
     reach = tables.at_start
     K = grid.succ.shape[2]
-    slack = n_levels * K * np.finfo(float).eps + tables.level_error
-    hit = np.flatnonzero(reach >= 1.0 - eps - slack)
+    round_off = n_levels * K * np.finfo(float).eps
+    hit = np.flatnonzero(reach >= 1.0 - eps - round_off)
     b = int(hit[0]) if hit.size else n_levels - 1
+    # certified when both neighbours are clear of 1 - eps by the round-off and the levels' errors
+    slack = round_off + tables.level_error
     clear = reach[b] >= 1.0 - eps + slack and (b == 0 or reach[b - 1] < 1.0 - eps - slack)
     # a probability within round-off of 1 - eps leaves VaR in {b - 1, b, b + 1}
     bound = 0.0 if clear else 1.0 / max(b, 1)
