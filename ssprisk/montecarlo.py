@@ -26,10 +26,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ssprisk.api import solve
 from ssprisk.model.mdp import SSP
 from ssprisk.operators.graph import reachers
 from ssprisk.operators.linalg import AbsorbingSolver, restricted_system
+from ssprisk.risk import Expectation
 from ssprisk.runtime.progress import bar, check_progress
+from ssprisk.static.distribution import StaticPolicy, cost_distribution
+from ssprisk.static.grid import cost_grid
 
 __all__ = [
     "MonteCarloResult",
@@ -177,7 +181,10 @@ def simulate(
         A :class:`~ssprisk.rover.grid.RoverGrid` runs the paper's robustness test (each run draws
         its own realized map, and entering one of its obstacles is a collision); any other
         :class:`~ssprisk.SSP` is rolled out as it is, with ``failure`` states.
-    policy : array_like of int, shape (S,)
+    policy : array_like of int, shape (S,), or StaticPolicy
+        A stationary policy, or a budget-dependent one (:class:`~ssprisk.static.StaticPolicy`,
+        e.g. ``solve_static(...).policy``), whose actions depend on each run's cost so far; its
+        exact rates come from :func:`ssprisk.static.distribution.cost_distribution`.
     runs : int, optional
         Number of runs (default 10,000; the paper used 100).
     seed : int, optional
@@ -207,7 +214,8 @@ def simulate(
         ssp, maps_of, bumps = model, None, None
     else:
         raise TypeError(f"model must be a RoverGrid or an SSP, got {type(model).__name__}")
-    pol = ssp.check_policy(policy)
+    static = policy if isinstance(policy, StaticPolicy) else None
+    pol = ssp.check_policy(policy.fallback if static is not None else policy)
     runs = _count(runs, "runs")
     check_progress(progress)
     max_steps = 20 * ssp.n_states if max_steps is None else _count(max_steps, "max_steps")
@@ -215,10 +223,13 @@ def simulate(
     fail = _failure_mask(ssp, failure)
     maps = maps_of(runs, rng) if maps_of is not None else None
     edges = _policy_bumps(bumps, pol)
-    outcome, costs, lengths = _rollouts(ssp, pol, runs, rng, max_steps, maps, fail, progress, edges)
+    outcome, costs, lengths = _rollouts(ssp, pol, runs, rng, max_steps, maps, fail, progress, edges,
+                                        static=None if static is None else (static, bumps))  # fmt: skip
     n_fail, n_goal = int((outcome == -1).sum()), int((outcome == 1).sum())
     ex, ex_se, ex_goal = float("nan"), float("nan"), float("nan")
-    if exact and maps is not None:
+    if exact and static is not None:
+        ex, ex_se, ex_goal = _static_exact(ssp, static, maps, fail, bumps, runs)
+    elif exact and maps is not None:
         keys, inverse = np.unique(maps, axis=0, return_inverse=True)
         per_map = np.array([hitting_probability(ssp, pol, m, bumps=bumps)[ssp.start] for m in keys])
         vals = per_map[inverse.ravel()]
@@ -262,8 +273,9 @@ def _failure_mask(ssp: SSP, failure) -> np.ndarray:
     return fail
 
 
-def _rollouts(ssp: SSP, pol, runs, rng, max_steps, maps, fail, progress, edges=None):
-    """All runs advance together; returns (outcome, costs, lengths)."""
+def _rollouts(ssp: SSP, pol, runs, rng, max_steps, maps, fail, progress, edges=None, static=None):
+    """All runs advance together; returns (outcome, costs, lengths). With ``static`` (a
+    :class:`~ssprisk.static.StaticPolicy` and the bumps), each run's action depends on its cost so far."""
     succ, prob = ssp.policy_kernel(pol)
     tc = ssp.policy_outcome_cost(pol)
     cum = np.cumsum(prob, axis=1)
@@ -271,6 +283,8 @@ def _rollouts(ssp: SSP, pol, runs, rng, max_steps, maps, fail, progress, edges=N
     cost = ssp.cost[np.arange(ssp.n_states), pol]
     # on an SSP, states that reach neither the goal nor a failure would loop until the cap
     stuck = None if maps is not None else ~reachers(succ, prob, ~(fail | ssp.is_goal), fail | ssp.is_goal)
+    # the padded (S, A, K) arrays once (a ragged SSP builds them on every access)
+    pad = None if static is None else (ssp.succ, ssp.prob, ssp.outcome_cost, ssp.atom_widths)
     state = np.full(runs, ssp.start, dtype=np.int64)
     outcome = np.zeros(runs, dtype=np.int8)
     costs = np.zeros(runs)
@@ -283,17 +297,25 @@ def _rollouts(ssp: SSP, pol, runs, rng, max_steps, maps, fail, progress, edges=N
         if active.size == 0:
             break
         s = state[active]
-        costs[active] += cost[s]
+        if static is None:
+            rows = (s,)
+            c_rows, cum_rows = cost[s], cum[s]
+        else:  # the action depends on the run's cost so far: gather its (s, a) rows
+            rows = (s, _budget_actions(static[0], s, costs[active]))
+            c_rows, cum_rows = ssp.cost[rows], _cumulative(pad, rows)
+        costs[active] += c_rows
         lengths[active] += 1
         u = rng.random(active.size)
-        k = (u[:, None] > cum[s]).sum(axis=1)
+        k = (u[:, None] > cum_rows).sum(axis=1)
+        at = (*rows, k)
         if tc is not None:
-            costs[active] += tc[s, k]
-        nxt = succ[s, k]
+            costs[active] += tc[at] if static is None else pad[2][at]
+        nxt = succ[at] if static is None else pad[0][at]
         state[active] = nxt
         hit = maps[active, nxt] if maps is not None else fail[nxt]
-        if edges is not None:  # a blocked move ("wall" obstacles) is a collision too
-            hit = hit | edges[s, k]
+        bumped = edges if static is None else static[1]
+        if bumped is not None:  # a blocked move ("wall" obstacles) is a collision too
+            hit = hit | bumped[at]
         done_goal = ssp.is_goal[nxt]
         outcome[active[hit]] = -1
         outcome[active[done_goal & ~hit]] = 1
@@ -304,6 +326,37 @@ def _rollouts(ssp: SSP, pol, runs, rng, max_steps, maps, fail, progress, edges=N
         active = active[~finished]
     pbar.close()
     return outcome, costs, lengths
+
+
+def _budget_actions(policy: StaticPolicy, s: np.ndarray, paid: np.ndarray) -> np.ndarray:
+    """The actions of a budget-dependent policy at states ``s`` after costs ``paid`` (one per run)."""
+    left = policy.threshold - np.rint(paid * policy.scale).astype(np.int64)
+    inside = (left >= 0) & (left < policy.table.shape[0])
+    a = policy.fallback[s].copy()
+    a[inside] = policy.table[left[inside], s[inside]]
+    return a
+
+
+def _cumulative(pad, rows) -> np.ndarray:
+    """Cumulative successor probabilities of the (state, action) rows, 1 from each row's last atom on."""
+    cum = np.cumsum(pad[1][rows], axis=1)
+    last = np.maximum(pad[3][rows], 1) - 1
+    cum[np.arange(cum.shape[1])[None, :] >= last[:, None]] = 1.0  # guard against round-off
+    return cum
+
+
+def _static_exact(ssp: SSP, policy: StaticPolicy, maps, fail, bumps, runs: int):
+    """(failure probability, its standard error over the maps, goal probability) of a
+    budget-dependent policy, exactly, by :func:`ssprisk.static.distribution.cost_distribution`."""
+    costs = cost_grid(ssp, solve(ssp, Expectation(), on_failure="return").J, policy.scale)
+    if maps is None:
+        dist = cost_distribution(ssp, costs, policy, fail_states=fail, fail_atoms=bumps)
+        return float(dist.failure), 0.0, float(dist.probs.sum())
+    keys, inverse = np.unique(maps, axis=0, return_inverse=True)
+    per_map = np.array([cost_distribution(ssp, costs, policy, fail_states=m, fail_atoms=bumps).failure for m in keys])
+    vals = per_map[inverse.ravel()]
+    se = float(vals.std(ddof=1) / math.sqrt(runs)) if runs > 1 else float("nan")
+    return float(vals.mean()), se, float("nan")
 
 
 # ------------------------------------------------------------------------------ failure analysis

@@ -305,3 +305,23 @@ def test_zero_cost_cycles_are_no_candidates(spec, expected):
     assert (dist.cvar(eps) if kind == "cvar" else dist.var(eps)) == pytest.approx(expected, rel=1e-9)
     # the levels' SSPs have zero-cost cycles, which the solvers do not certify yet (issue #29)
     assert sol.status == "optimal_inaccurate"
+
+
+def test_simulate_rolls_out_a_budget_dependent_policy():
+    """ssprisk.simulate of a StaticPolicy: its Monte Carlo agrees with the exact rates and the exact
+    cost distribution, on random maps and on the nominal SSP."""
+    from ssprisk.rover import paper_grid, static_failure_probability
+
+    grid = paper_grid(10, 10)
+    sol = solve_static(grid.ssp, "cvar:0.3")
+    runs = 20_000
+    on_maps = ssprisk.simulate(grid, sol.policy, runs=runs, seed=0, progress=False)
+    assert abs(on_maps.failure_rate - on_maps.exact_failure) <= 5 * np.sqrt(0.25 / runs)
+    nominal = ssprisk.simulate(grid.ssp, sol.policy, runs=runs, seed=0, failure=grid.obstacle_mask(), progress=False)
+    assert nominal.exact_failure == pytest.approx(static_failure_probability(grid, sol.policy), abs=1e-12)
+    assert abs(nominal.failure_rate - nominal.exact_failure) <= 5 * np.sqrt(0.25 / runs)
+    costs = ssprisk.simulate(grid.ssp, sol.policy, runs=runs, seed=1, progress=False).costs
+    dist = sol.distribution
+    for x in (24.0, 28.0, 32.0):
+        p = dist.probs[dist.support <= x].sum()
+        assert abs(np.mean(costs <= x) - p) <= 5 * np.sqrt(p * (1 - p) / runs)
