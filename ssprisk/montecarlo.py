@@ -216,6 +216,8 @@ def simulate(
         raise TypeError(f"model must be a RoverGrid or an SSP, got {type(model).__name__}")
     static = policy if isinstance(policy, StaticPolicy) else None
     pol = ssp.check_policy(policy.fallback if static is not None else policy)
+    if static is not None:
+        _check_table(ssp, static)
     runs = _count(runs, "runs")
     check_progress(progress)
     max_steps = 20 * ssp.n_states if max_steps is None else _count(max_steps, "max_steps")
@@ -326,6 +328,22 @@ def _rollouts(ssp: SSP, pol, runs, rng, max_steps, maps, fail, progress, edges=N
         active = active[~finished]
     pbar.close()
     return outcome, costs, lengths
+
+
+def _check_table(ssp: SSP, policy: StaticPolicy) -> None:
+    """Every action of a budget table is an available action of its state (the goal's are not used)."""
+    table = policy.table
+    if table.ndim != 2 or table.shape[1] != ssp.n_states:
+        raise ValueError(f"the policy's table must have shape (levels, {ssp.n_states}), got {table.shape}")
+    if not table.size:
+        return
+    if table.min() < 0 or table.max() >= ssp.n_actions:
+        raise ValueError(f"the policy's table holds actions outside 0..{ssp.n_actions - 1}")
+    bad = ~ssp.available[np.arange(ssp.n_states)[None, :], table] & ~ssp.is_goal[None, :]
+    if bad.any():
+        level, s = (int(i) for i in np.argwhere(bad)[0])
+        raise ValueError(f"the policy takes the unavailable action {int(table[level, s])} at state {s} "
+                         f"with {level} budget units left")  # fmt: skip
 
 
 def _budget_actions(policy: StaticPolicy, s: np.ndarray, paid: np.ndarray) -> np.ndarray:

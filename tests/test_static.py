@@ -325,3 +325,13 @@ def test_simulate_rolls_out_a_budget_dependent_policy():
     for x in (24.0, 28.0, 32.0):
         p = dist.probs[dist.support <= x].sum()
         assert abs(np.mean(costs <= x) - p) <= 5 * np.sqrt(p * (1 - p) / runs)
+
+
+def test_simulate_refuses_a_budget_table_with_unavailable_actions():
+    P = np.array([[[0.5, 0.5], [0.0, 1.0]], [[0.0, 1.0], [0.0, 1.0]]])  # action 1: straight to the goal
+    avail = np.array([[True, False], [True, True]])
+    ssp = SSP.from_dense(P, [[1.0, 5.0], [0.0, 0.0]], goal=1, start=0)
+    ssp = SSP(ssp.succ, ssp.prob, ssp.cost, goal=1, start=0, available=avail)
+    table = np.array([[0, 0], [1, 0]], dtype=np.int8)
+    with pytest.raises(ValueError, match="unavailable action 1 at state 0 with 1 budget units left"):
+        ssprisk.simulate(ssp, StaticPolicy(table, 1, np.array([0, 0])), runs=10, progress=False)
