@@ -103,8 +103,6 @@ def _levels(grid: CostGrid, ssp: SSP, n_levels: int, *, spent, slope: float, max
         known = np.where(low, spent + slope * target, np.where(into_goal, goal_value, up))
         known = np.where(moving, known, 0.0)  # free and null atoms: weight 0, and no NaN from unset rows
         exit_part = (weight * known).sum(axis=2)  # (S, A)
-        level = np.where(grid.allowed, exit_part, worst)
-        act = np.argmax(level, axis=1) if maximize else np.argmin(level, axis=1)
         if grid.free:
             # the level's own SSP: its policy, not an argmin of Q, which could pick a free cycle on a tie
             level, ok, err, act = _free_level(grid, ssp, exit_part, moving, maximize)
@@ -112,6 +110,9 @@ def _levels(grid: CostGrid, ssp: SSP, n_levels: int, *, spent, slope: float, max
             certified &= ok
             error += err
             solves += 1
+        else:
+            level = np.where(grid.allowed, exit_part, worst)
+            act = np.argmax(level, axis=1) if maximize else np.argmin(level, axis=1)
         val = level[np.arange(S), act]
         val = np.where(grid.finite, val, 0.0 if maximize else np.inf)
         val[ssp.is_goal] = goal_value
