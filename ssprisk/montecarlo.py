@@ -26,14 +26,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ssprisk.api import solve
 from ssprisk.model.mdp import SSP
 from ssprisk.operators.graph import reachers
 from ssprisk.operators.linalg import AbsorbingSolver, restricted_system
-from ssprisk.risk import Expectation
 from ssprisk.runtime.progress import bar, check_progress
 from ssprisk.static.distribution import StaticPolicy, cost_distribution
-from ssprisk.static.grid import cost_grid
+from ssprisk.static.solve import policy_grid
 
 __all__ = [
     "MonteCarloResult",
@@ -366,7 +364,7 @@ def _cumulative(pad, rows) -> np.ndarray:
 def _static_exact(ssp: SSP, policy: StaticPolicy, maps, fail, bumps, runs: int):
     """(failure probability, its standard error over the maps, goal probability) of a
     budget-dependent policy, exactly, by :func:`ssprisk.static.distribution.cost_distribution`."""
-    costs = cost_grid(ssp, solve(ssp, Expectation(), on_failure="return").J, policy.scale)
+    costs, policy = policy_grid(ssp, policy, on_failure="return")
     if maps is None:
         dist = cost_distribution(ssp, costs, policy, fail_states=fail, fail_atoms=bumps)
         return float(dist.failure), 0.0, float(dist.probs.sum())

@@ -20,8 +20,8 @@ from ssprisk.operators.linalg import AbsorbingSolver, restricted_system
 from ssprisk.risk import Expectation
 from ssprisk.rover.grid import RoverGrid
 from ssprisk.rover.gridworld import step_targets
-from ssprisk.static.distribution import StaticPolicy, cost_distribution
-from ssprisk.static.grid import cost_grid
+from ssprisk.static.distribution import cost_distribution
+from ssprisk.static.solve import policy_grid
 
 __all__ = [
     "exact_failure_probability",
@@ -56,7 +56,8 @@ def exact_failure_probability(grid: RoverGrid, policy, obstacle_map=None) -> flo
 
 def static_failure_probability(grid: RoverGrid, policy, obstacle_map=None, *, cost_scale: float = 1.0) -> float:
     """:func:`exact_failure_probability` of a budget-dependent policy (a
-    :class:`~ssprisk.static.StaticPolicy`, e.g. ``solve_static(grid.ssp, "cvar:0.3").policy``).
+    :class:`~ssprisk.static.StaticPolicy`, e.g. ``solve_static(grid.ssp, "cvar:0.3").policy``, on
+    its own cost scale; ``cost_scale`` is for a stationary policy).
 
     The run is followed on (state, cost so far) by :func:`ssprisk.static.distribution.cost_distribution`,
     which ends it at the first collision (entering an obstacle of the map, or a blocked move of
@@ -67,9 +68,7 @@ def static_failure_probability(grid: RoverGrid, policy, obstacle_map=None, *, co
     blocked = grid.obstacle_mask() if obstacle_map is None else np.asarray(obstacle_map, dtype=bool)
     if blocked.shape != (ssp.n_states,):
         raise ValueError(f"obstacle_map must have shape ({ssp.n_states},)")
-    costs = cost_grid(ssp, solve(ssp, Expectation(), on_failure="return").J, cost_scale)
-    if not isinstance(policy, StaticPolicy):
-        policy = StaticPolicy.stationary(ssp.check_policy(policy), costs.scale)
+    costs, policy = policy_grid(ssp, policy, cost_scale=cost_scale, on_failure="return")
     dist = cost_distribution(ssp, costs, policy, fail_states=blocked, fail_atoms=grid.bumps)
     return float(dist.failure)
 

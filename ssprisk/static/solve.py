@@ -56,7 +56,7 @@ from ssprisk.static.distribution import CostDistribution, StaticPolicy, cost_dis
 from ssprisk.static.grid import MAX_BUDGET_BYTES, budget_bytes, cost_grid
 from ssprisk.status import CONVERGED, ILL_POSED, OPTIMAL, OPTIMAL_INACCURATE
 
-__all__ = ["StaticSolution", "solve_static", "evaluate_static", "parse_static", "STATIC_MEASURES"]
+__all__ = ["StaticSolution", "solve_static", "evaluate_static", "parse_static", "policy_grid", "STATIC_MEASURES"]
 
 #: The static measures: the expectation, value at risk and conditional value at risk.
 STATIC_MEASURES = ("e", "var", "cvar")
@@ -270,6 +270,23 @@ def _finish(out: StaticSolution, tol: float, on_failure: str, t0: float) -> Stat
     return out
 
 
+def policy_grid(ssp: SSP, policy, *, cost_scale: float = 1.0, on_failure: str = "raise"):
+    """The cost grid of ``ssp`` and ``policy`` on it: a :class:`StaticPolicy` keeps its own scale, a
+    stationary policy (array of shape (S,)) becomes one on ``cost_scale``'s grid. What
+    :func:`evaluate_static`, the rover's failure probability and :func:`ssprisk.simulate` of a
+    budget-dependent policy build before :func:`ssprisk.static.distribution.cost_distribution`.
+
+    Returns
+    -------
+    (CostGrid, StaticPolicy)
+    """
+    scale = policy.scale if isinstance(policy, StaticPolicy) else cost_scale
+    grid = cost_grid(ssp, _expected(ssp, on_failure).J, scale)
+    if not isinstance(policy, StaticPolicy):
+        policy = StaticPolicy.stationary(ssp.check_policy(policy), grid.scale)
+    return grid, policy
+
+
 def evaluate_static(ssp: SSP, policy, risk: str, *, cost_scale: float = 1.0, tail_tol: float = 1e-13) -> StaticSolution:
     """The static risk of the total cost under a given policy: a stationary one (e.g. a nested-risk
     optimal policy, ``solve(ssp, "cvar:0.3").policy``) or a :class:`StaticPolicy`, from the exact
@@ -280,10 +297,7 @@ def evaluate_static(ssp: SSP, policy, risk: str, *, cost_scale: float = 1.0, tai
     """
     check_ssp(ssp)
     kind, eps = parse_static(risk)
-    sol_e = _expected(ssp, "raise")
-    grid = cost_grid(ssp, sol_e.J, cost_scale)
-    if not isinstance(policy, StaticPolicy):
-        policy = StaticPolicy.stationary(ssp.check_policy(policy), grid.scale)
+    grid, policy = policy_grid(ssp, policy, cost_scale=cost_scale)
     dist = cost_distribution(ssp, grid, policy, tail_tol=tail_tol)
     value = dist.mean() if kind == "e" else dist.var(eps) if kind == "var" else dist.cvar(eps)
     status = OPTIMAL if dist.tail < tail_tol else OPTIMAL_INACCURATE
