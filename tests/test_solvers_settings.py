@@ -94,3 +94,13 @@ def test_warnings_point_at_the_callers_line():
     with pytest.warns(ssprisk.ConvergenceWarning, match="zero-cost actions") as rec:
         solve(ssp, CVaR(0.7), on_failure="return")
     assert rec[0].filename == __file__
+
+
+def test_value_iteration_has_the_linear_solver_of_its_hand_over_and_certificate():
+    with pytest.raises(ValueError, match="linear_solver"):
+        VISettings(linear_solver="lu")
+    ssp = random_ssp(10, 2, 3, seed=0)
+    auto = ssprisk.value_iteration(ssp, "cvar:0.3")
+    direct = ssprisk.value_iteration(ssp, "cvar:0.3", linear_solver="direct")
+    assert direct.settings.linear_solver == "direct" and auto.settings.linear_solver == "auto"
+    np.testing.assert_array_equal(direct.J, auto.J)  # below AMG_MIN_UNKNOWNS "auto" is the direct LU

@@ -72,7 +72,7 @@ def _bellman(ctx: SolveContext, J: np.ndarray, current: np.ndarray | None = None
 
 def _context(ssp, risk, s, name: str) -> SolveContext:
     return make_context(ssp, risk, check_wellposed=s.check_wellposed, on_failure=s.on_failure,
-                        linear_solver=getattr(s, "linear_solver", "auto"), cert=s.certificate,
+                        linear_solver=s.linear_solver, cert=s.certificate,
                         progress=s.progress, name=name)  # fmt: skip
 
 
@@ -203,8 +203,9 @@ def value_iteration(ssp: SSP, risk: RiskMeasure | str, *, settings: VISettings |
         default 0), ``tol`` (1e-8, on the relative sup-norm residual), ``max_iter``
         (100,000 sweeps), ``gauss_seidel``, ``check_wellposed``, ``certificate``,
         ``on_failure``, ``fallback`` (``"pi"``, or None), ``fallback_max_iter``,
-        ``eval_max_iter``. Reaching ``max_iter`` gives status ``"max_iter"`` (a
-        :class:`~ssprisk.ConvergenceError` with ``on_failure="raise"``), never a silent answer.
+        ``eval_max_iter``, ``linear_solver`` (of the hand-over and the certificate). Reaching
+        ``max_iter`` gives status ``"max_iter"`` (a :class:`~ssprisk.ConvergenceError` with
+        ``on_failure="raise"``), never a silent answer.
 
     Returns
     -------

@@ -39,7 +39,8 @@ Options common to the exact solvers (:class:`VISettings`, :class:`PISettings`,
     Backend of the sparse linear solves (see :mod:`ssprisk.operators.linalg`): a fresh sparse LU,
     warm-started algebraic multigrid, or ``"auto"`` (LU below
     :data:`ssprisk.operators.linalg.AMG_MIN_UNKNOWNS` unknowns or on transition graphs that are not
-    grid-like, AMG otherwise: see :mod:`ssprisk.operators.linalg`). Not used by VI.
+    grid-like, AMG otherwise: see :mod:`ssprisk.operators.linalg`). VI's own sweeps solve no
+    system; its hand-over to policy iteration and its certificate do.
 """
 
 from __future__ import annotations
@@ -182,10 +183,12 @@ class VISettings(_WellposedSettings):
     fallback: str | None = "pi"
     fallback_max_iter: int = 200
     eval_max_iter: int = 200
+    linear_solver: str = "auto"
 
     def __post_init__(self):
         super().__post_init__()
         _fallback("vi", self)
+        _choice("linear_solver", self.linear_solver, LINEAR_SOLVERS)
 
 
 @dataclass(frozen=True, kw_only=True)
