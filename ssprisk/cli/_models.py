@@ -17,7 +17,7 @@ import numpy as np
 from ssprisk.api import solve
 from ssprisk.io import from_gymnasium, from_prism
 from ssprisk.model.mdp import SSP
-from ssprisk.risk import CVaR, Expectation, RiskMeasure, parse_risk
+from ssprisk.risk import RiskMeasure, parse_risk
 from ssprisk.runtime.outputs import write_text
 from ssprisk.static import parse_static, solve_static
 from ssprisk.status import ILL_POSED
@@ -118,20 +118,10 @@ def _transitions(path: Path, start) -> tuple[SSP, str]:
     return ssp, f"transitions table {path.name} ({ssp.n_states} states)"
 
 
-def _static_spec_of(risk) -> str:
-    if isinstance(risk, str):
-        return risk
-    if isinstance(risk, Expectation):
-        return "e"
-    if isinstance(risk, CVaR):
-        return f"cvar:{risk.eps:g}"
-    raise UsageError(f"static {risk.name} is not available yet; use e, var:EPS or cvar:EPS")
-
-
 def solve_model(ssp: SSP, description: str, risk: RiskMeasure | str, args) -> tuple[int, object]:
     """Solve, print the value, status and bound, write ``--out``; (exit status, the answer)."""
-    if args.objective == "static":
-        spec = _static_spec_of(risk)
+    if args.objective == "static":  # risk_for gave the static spec
+        spec = risk
         sol = solve_static(ssp, spec, cost_scale=args.cost_scale, on_failure="return")
         print(f"{description}, static {spec} of the total cost from state {ssp.start}")
         _print_value(sol.value, sol.converged, sol.status)
