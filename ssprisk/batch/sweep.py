@@ -27,7 +27,7 @@ policies, stay empty),
 defaults as in :func:`ssprisk.solve`), ``runs`` (Monte Carlo runs of the optimal policy,
 default 0: none), ``floor`` and ``chain`` (rover grids: also compute the collision floor of
 the map, :func:`ssprisk.rover.collision_floor`, and the worst-case chain's horizon and effective
-slip, :func:`ssprisk.montecarlo.worst_case_chain`; default False).
+slip, :func:`ssprisk.rover.worst_case_chain`; default False).
 
 Records
 -------
@@ -316,6 +316,18 @@ def _static_record(ssp: SSP, params: dict) -> dict:
             "n_iter": int(sol.stats.get("levels", 0)), "n_states": int(ssp.n_states)}  # fmt: skip
 
 
+def _nested_fields(out: dict, obj, ssp: SSP, params: dict, key: str, seed: int) -> None:
+    """Fill in ``out`` for a nested task: :func:`ssprisk.solve`'s answer, then the analyses (a
+    failing analysis leaves the answer in the record)."""
+    opts = {k: params[k] for k in _SOLVER_OPTIONS if k in params}
+    sol = solve(ssp, parse_risk(params["risk"]), method=params.get("method", "newton"), on_failure="return",
+                progress=False, **opts)  # fmt: skip
+    out.update(J=float(sol.value_at()), status=sol.status, n_iter=int(sol.n_iter), n_states=int(ssp.n_states))
+    out["error_bound"] = float(sol.stats.error_bound) if sol.stats.error_bound is not None else math.nan
+    if np.isfinite(sol.J[ssp.start]):
+        out.update(_analyses(obj, sol, params, key, seed))
+
+
 def run_task(params: dict, key: str, seed: int, model: Callable | None = None) -> dict:
     """Run one task and return its record (see the module docstring); never raises for a task's failure."""
     t0 = time.perf_counter()
@@ -328,16 +340,8 @@ def run_task(params: dict, key: str, seed: int, model: Callable | None = None) -
         ssp = obj.ssp if isinstance(obj, RoverGrid) else obj
         if params.get("objective", "nested") == "static":
             out.update(_static_record(ssp, params))
-            rec.update(out)
-            rec["time_s"] = time.perf_counter() - t0
-            return rec
-        opts = {k: params[k] for k in _SOLVER_OPTIONS if k in params}
-        sol = solve(ssp, parse_risk(params["risk"]), method=params.get("method", "newton"), on_failure="return",
-                    progress=False, **opts)  # fmt: skip
-        out.update(J=float(sol.value_at()), status=sol.status, n_iter=int(sol.n_iter), n_states=int(ssp.n_states))
-        out["error_bound"] = float(sol.stats.error_bound) if sol.stats.error_bound is not None else math.nan
-        if np.isfinite(sol.J[ssp.start]):
-            out.update(_analyses(obj, sol, params, key, seed))
+        else:
+            _nested_fields(out, obj, ssp, params, key, seed)
     except Exception as exc:  # a failing task is a record with its error, never the end of the sweep
         out.update(status="error", error=f"{type(exc).__name__}: {exc}"[:500])
     rec.update(out)
