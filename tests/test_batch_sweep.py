@@ -85,17 +85,24 @@ def test_a_dask_local_cluster_gives_identical_records(serial):
     pd.testing.assert_frame_equal(values(static_dask), values(sweep(STATIC_SPEC, executor="serial", seed=11)))
 
 
-STATIC_SPEC = {"grid": "4x5", "map_seed": [0, 1], "risk": ["cvar:0.3", "var:0.3", "e"], "objective": "static"}
+STATIC_SPEC = {
+    "grid": "4x5",
+    "map_seed": [0, 1],
+    "risk": ["cvar:0.3", "var:0.3", "e", "evar:0.3", "erm:0.1"],
+    "objective": "static",
+}
 
 
 def test_a_static_sweep_gives_solve_statics_values_on_the_pool():
     df = sweep(STATIC_SPEC, workers=2, seed=11)
-    assert len(df) == 6 and (df.error == "").all() and set(df.objective) == {"static"}
+    assert len(df) == 10 and (df.error == "").all() and set(df.objective) == {"static"}
     for r in df.itertuples():
         grid = ssprisk.rover.RoverGrid(4, 5, seed=r.map_seed, progress=False)
         ref = ssprisk.solve_static(grid.ssp, r.risk, on_failure="return")
         assert r.J == ref.value and r.status == ref.status and r.error_bound == ref.error_bound
-    assert np.isnan(df.fr_nominal).all()  # the map analyses are for stationary policies
+        # the exact nominal failure probability of the static policy
+        assert r.fr_nominal == ssprisk.rover.static_failure_probability(grid, ref.policy)
+    assert np.isnan(df.fr_exact).all()  # the Monte Carlo is for stationary policies
     with pytest.raises(ValueError, match="objective must be one of"):
         expand({**STATIC_SPEC, "objective": "robust"})
 

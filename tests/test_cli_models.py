@@ -28,8 +28,10 @@ def records():
 
 
 @pytest.mark.parametrize(
-    ("objective", "risk"), [("nested", "cvar:0.7"), ("nested", "e"), ("static", "cvar:0.3"), ("static", "var:0.2")]
-)
+    ("objective", "risk"),
+    [("nested", "cvar:0.7"), ("nested", "e"), ("static", "cvar:0.3"), ("static", "var:0.2"), ("static", "erm:0.1"),
+     ("static", "evar:0.3")],
+)  # fmt: skip
 def test_a_transitions_table_nested_and_static_with_json(table, tmp_path, capsys, objective, risk):
     out = tmp_path / "r.json"
     rc = main(["solve", "--transitions", str(table), "--objective", objective, "--risk", risk, "--out", str(out)])
@@ -66,7 +68,7 @@ def test_a_gymnasium_id(tmp_path, capsys):
         (["--prism", "x.nm", "--gym", "Foo-v0"], "name one model"),
         (["--prism", "nothing.nm"], "no such file"),
         (["--risk", "var:0.3"], "pass --objective static"),
-        (["--objective", "static", "--risk", "evar:0.3"], "not available yet"),
+        (["--objective", "static", "--risk", "max"], "unknown static risk measure"),
         (["--out", "/proc/forbidden/x.json"], "cannot be created"),
     ],
 )
@@ -74,6 +76,13 @@ def test_bad_model_arguments_are_one_line_exit_2_before_computing(argv, match, c
     assert main(["solve", *argv]) == 2
     err = capsys.readouterr().err
     assert match in err and err.count("\n") == 1
+
+
+def test_a_bad_static_parameter_is_named_by_the_argument_parser(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["solve", "--objective", "static", "--risk", "erm:0"])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and "positive finite" in err and err.count("\n") == 1
 
 
 def test_a_table_without_its_columns_is_a_usage_error(tmp_path, capsys):

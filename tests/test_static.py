@@ -181,7 +181,6 @@ def test_nested_and_static_values_side_by_side_on_the_rover():
         ("cvar:1.5", ValueError, "eps"),
         ("cvar", ValueError, "needs the tail mass"),
         ("e:0.3", ValueError, "no parameter"),
-        ("evar:0.3", ValueError, "not available yet"),
         ("mean", ValueError, "unknown static risk measure"),
         (0.3, TypeError, "static risk spec"),
     ],

@@ -107,7 +107,12 @@ from ssprisk.api import solve
 from ssprisk.model.mdp import SSP
 from ssprisk.montecarlo import simulate
 from ssprisk.risk import parse_risk
-from ssprisk.rover.analyses import collision_floor, exact_failure_probability, worst_case_chain
+from ssprisk.rover.analyses import (
+    collision_floor,
+    exact_failure_probability,
+    static_failure_probability,
+    worst_case_chain,
+)
 from ssprisk.rover.grid import RoverGrid
 from ssprisk.runtime.outputs import atomic_path
 from ssprisk.runtime.progress import bar, check_progress
@@ -307,13 +312,19 @@ def _analyses(obj, sol, params: dict, key: str, seed: int) -> dict:
     return out
 
 
-def _static_record(ssp: SSP, params: dict) -> dict:
+def _static_record(obj, ssp: SSP, params: dict) -> dict:
     """The record fields of a static task: the value, status and bound of :func:`ssprisk.solve_static`
-    (``n_iter`` counts its budget levels; the Monte Carlo and map analyses are for stationary
-    policies and stay empty)."""
-    sol = solve_static(ssp, params["risk"], tol=params.get("tol", 1e-8), on_failure="return")
-    return {"J": float(sol.value), "status": sol.status, "error_bound": float(sol.error_bound),
-            "n_iter": int(sol.stats.get("levels", 0)), "n_states": int(ssp.n_states)}  # fmt: skip
+    (``n_iter`` counts its budget levels, or its ERM solves over beta for EVaR, or its policy
+    evaluations for ERM) and, on a rover grid, the exact nominal failure probability of its policy
+    (``fr_nominal``; the Monte Carlo and the other map analyses stay empty)."""
+    sol = solve_static(ssp, params["risk"], tol=params.get("tol"), on_failure="return")
+    st = sol.stats
+    n_iter = st.get("levels") or len(st.get("beta_points", ())) or st.get("evaluations", 0)
+    out = {"J": float(sol.value), "status": sol.status, "error_bound": float(sol.error_bound),
+           "n_iter": int(n_iter), "n_states": int(ssp.n_states)}  # fmt: skip
+    if isinstance(obj, RoverGrid) and np.isfinite(sol.value):
+        out["fr_nominal"] = static_failure_probability(obj, sol.policy)
+    return out
 
 
 def _nested_fields(out: dict, obj, ssp: SSP, params: dict, key: str, seed: int) -> None:
@@ -339,7 +350,7 @@ def run_task(params: dict, key: str, seed: int, model: Callable | None = None) -
         obj = _build(params, model)
         ssp = obj.ssp if isinstance(obj, RoverGrid) else obj
         if params.get("objective", "nested") == "static":
-            out.update(_static_record(ssp, params))
+            out.update(_static_record(obj, ssp, params))
         else:
             _nested_fields(out, obj, ssp, params, key, seed)
     except Exception as exc:  # a failing task is a record with its error, never the end of the sweep

@@ -84,8 +84,10 @@ def _risk_spec(text: str) -> str:
     except ValueError as nested:
         try:
             parse_static(text)
-        except (ValueError, TypeError):
-            raise argparse.ArgumentTypeError(str(nested)) from None
+        except (ValueError, TypeError) as static:
+            # a measure only static risk has: its own error says what is wrong with the parameter
+            only_static = text.strip().lower().partition(":")[0] in ("var", "erm")
+            raise argparse.ArgumentTypeError(str(static if only_static else nested)) from None
     return text
 
 
@@ -451,7 +453,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--grid", type=_grid_arg, default=(10, 10), help="MxN, e.g. 10x20 (default 10x10)")
     s.add_argument(
         "--risk", type=_risk_spec, default="cvar:0.3",
-        help="nested: e, cvar:EPS, evar:EPS, max or msd:KAPPA; static: e, var:EPS, cvar:EPS (default cvar:0.3)",
+        help="nested: e, cvar:EPS, evar:EPS, max or msd:KAPPA; static: e, var:EPS, cvar:EPS, erm:BETA, evar:EPS "
+        "(default cvar:0.3)",
     )  # fmt: skip
     s.add_argument("--slip", type=_slip_arg, default=0.1, help="slip probability in [0, 1) (default 0.1)")
     s.add_argument(

@@ -125,8 +125,9 @@ def solve_model(ssp: SSP, description: str, risk: RiskMeasure | str, args) -> tu
         sol = solve_static(ssp, spec, cost_scale=args.cost_scale, on_failure="return")
         print(f"{description}, static {spec} of the total cost from state {ssp.start}")
         _print_value(sol.value, sol.converged, sol.status)
-        print(f"status {sol.status}, certified relative error {sol.error_bound:.1e}, threshold b* = {sol.threshold:g}; "
-              f"{sol.message}")  # fmt: skip
+        name = "beta" if spec.startswith(("erm", "evar")) else "b*"
+        print(f"status {sol.status}, certified relative error {sol.error_bound:.1e}, threshold {name} = "
+              f"{sol.threshold:g}; {sol.message}")  # fmt: skip
         doc = {"objective": "static", "risk": spec, "value": sol.value, "status": sol.status,
                "error_bound": sol.error_bound, "threshold": sol.threshold,
                "policy_at_start": sol.policy.actions_at(0).tolist(),
@@ -154,7 +155,7 @@ def _print_value(value: float, converged: bool, status: str) -> None:
     if converged:
         print(f"value at the start = {value:.10g}")
     elif status == ILL_POSED:
-        print(f"value at the start = {value:.10g} (status ill_posed: no policy reaches the goal surely)")
+        print(f"value at the start = {value:.10g} (status ill_posed: infinite, see the status line)")
     else:  # never a number that looks like the answer
         print(f"value at the start: NOT SOLVED (status {status}); the last iterate was {value:.10g}")
 

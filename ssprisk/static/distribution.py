@@ -21,6 +21,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ssprisk.model.mdp import SSP
+from ssprisk.risk import EVaR
 from ssprisk.static.grid import CostGrid
 
 __all__ = ["StaticPolicy", "CostDistribution", "cost_distribution"]
@@ -104,6 +105,22 @@ class CostDistribution:
         excess = np.maximum(x[None, :] - x[:, None], 0.0) @ p
         return float(np.min(x + excess / eps))
 
+    def erm(self, beta: float) -> float:
+        r""":math:`\mathrm{ERM}_\beta = \tfrac1\beta \log E[e^{\beta C}]`, the tail counted at
+        ``max_cost`` (a lower bound when ``tail > 0``)."""
+        x = np.append(self.support, self.max_cost)
+        p = np.append(self.probs, self.tail)
+        y = np.log(p[p > 0]) + beta * x[p > 0]
+        top = np.max(y)
+        return float((top + np.log(np.exp(y - top).sum())) / beta)
+
+    def evar(self, eps: float) -> float:
+        r""":math:`\mathrm{EVaR}_\varepsilon = \inf_\beta \mathrm{ERM}_\beta + \log(1/\varepsilon)/\beta`,
+        the tail counted at ``max_cost`` (a lower bound when ``tail > 0``)."""
+        x = np.append(self.support, self.max_cost)
+        p = np.append(self.probs, self.tail)
+        return float(EVaR(eps).value(x[p > 0], p[p > 0] / p.sum()))
+
 
 def cost_distribution(
     ssp: SSP,
@@ -166,7 +183,7 @@ def _rows(grid: CostGrid, acts: np.ndarray, states: np.ndarray):
 
 
 def _through_free_steps(ssp: SSP, grid: CostGrid, acts: np.ndarray, x: np.ndarray, absorbing) -> np.ndarray:
-    """The mass that passes through each state on this level, :math:`(I - P_0^\\top) y = x` (on
+    r"""The mass that passes through each state on this level, :math:`(I - P_0^\top) y = x` (on
     an ``absorbing`` state, the goal or a failure: the mass that ends there at this cost)."""
     import scipy.sparse.linalg as spla  # on first use: import ssprisk stays fast
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from ssprisk.model.mdp import SSP
 
-__all__ = ["CostGrid", "cost_grid", "budget_bytes", "MAX_BUDGET_BYTES"]
+__all__ = ["CostGrid", "cost_grid", "usable", "budget_bytes", "MAX_BUDGET_BYTES"]
 
 #: The default cap on the memory of the budget tables (values and policies of every level).
 MAX_BUDGET_BYTES = 4 * 2**30
@@ -78,10 +78,17 @@ def cost_grid(ssp: SSP, J_E: np.ndarray, cost_scale: float = 1.0) -> CostGrid:
             "pass cost_scale= such that every cost times it is an integer (for example 10 for costs in tenths)"
         )
     finite = np.isfinite(J_E)
-    allowed = ssp.available & np.all(~live | finite[succ], axis=2) & finite[:, None]
+    allowed = usable(ssp, J_E)
     zero_move = live & (steps == 0) & ~ssp.is_goal[succ] & allowed[:, :, None]
     zero_move[ssp.is_goal] = False
     return CostGrid(succ, prob, steps.astype(np.int64), float(cost_scale), allowed, finite, bool(zero_move.any()))
+
+
+def usable(ssp: SSP, J_E: np.ndarray) -> np.ndarray:
+    """The actions a proper policy can use (bool, shape (S, A)): available, at a state with a
+    finite expected cost ``J_E``, all of whose successors have one too."""
+    finite = np.isfinite(J_E)
+    return ssp.available & np.all((ssp.prob <= 0) | finite[ssp.succ], axis=2) & finite[:, None]
 
 
 def budget_bytes(levels: int, n_states: int, n_actions: int = 1, width: int = 1) -> int:

@@ -33,7 +33,15 @@ objective exceeds its value at 0. So the minimum is over the integers :math:`0 \
 J_{\mathbb E}(s_0)/\varepsilon`; the same range holds for VaR (Markov's inequality under a
 risk-neutral optimal policy). :math:`\square`
 
-The optimal policies act on the budget left, :math:`b^* -` (cost so far)
+**ERM and EVaR** (:mod:`ssprisk.static.entropic`, :mod:`ssprisk.static.evar`).
+:math:`\mathrm{ERM}^*_\beta` is an exponential-utility SSP whose optimum is a stationary policy,
+certified by sub- and super-solutions, infinite (``ill_posed``, with the critical
+:math:`\beta` bracketed) once :math:`\beta` passes the decay rate of the cost's tail;
+:math:`\mathrm{EVaR}^*_\varepsilon = \inf_\beta \mathrm{ERM}^*_\beta + \log(1/\varepsilon)/\beta`
+by a certified bracket over :math:`\beta`, attained by the ERM-optimal policy of the best
+:math:`\beta` (Su, Petrik & Grand-Clément, AAAI 2025). Neither needs costs on a grid.
+
+The optimal policies of VaR and CVaR act on the budget left, :math:`b^* -` (cost so far)
 (:class:`~ssprisk.static.distribution.StaticPolicy`), and follow a risk-neutral optimal policy
 once it is spent. The result carries the exact distribution of :math:`C` under that policy.
 The confidence-level decomposition of Chow et al. (2015) is not exact (Hau et al., NeurIPS
@@ -53,62 +61,86 @@ from ssprisk.model.mdp import SSP, check_ssp
 from ssprisk.risk.base import check_level
 from ssprisk.static.budget import reach_levels, shortfall_levels
 from ssprisk.static.distribution import CostDistribution, StaticPolicy, cost_distribution
-from ssprisk.static.grid import MAX_BUDGET_BYTES, budget_bytes, cost_grid
-from ssprisk.status import CONVERGED, ILL_POSED, OPTIMAL, OPTIMAL_INACCURATE
+from ssprisk.static.entropic import critical_beta, evaluate_erm, solve_erm
+from ssprisk.static.evar import evar_search
+from ssprisk.static.exponential import EntropicModel
+from ssprisk.static.grid import MAX_BUDGET_BYTES, budget_bytes, cost_grid, usable
+from ssprisk.status import CONVERGED, ILL_POSED, MAX_ITER, OPTIMAL, OPTIMAL_INACCURATE
 
 __all__ = ["StaticSolution", "solve_static", "evaluate_static", "parse_static", "policy_grid", "STATIC_MEASURES"]
 
-#: The static measures: the expectation, value at risk and conditional value at risk.
-STATIC_MEASURES = ("e", "var", "cvar")
+#: The static measures: expectation, value at risk, conditional value at risk, entropic risk, entropic VaR.
+STATIC_MEASURES = ("e", "var", "cvar", "erm", "evar")
+
+#: The default ``tol`` of :func:`solve_static`: EVaR's bracket over beta closes like the square
+#: root of the number of ERM solves (:mod:`ssprisk.static.evar`), so its default is looser.
+DEFAULT_TOL = {"e": 1e-8, "var": 1e-8, "cvar": 1e-8, "erm": 1e-8, "evar": 1e-4}
+
+
+_EMPTY = CostDistribution(np.zeros(0), np.zeros(0), 1.0, 0.0)
 
 
 def parse_static(risk) -> tuple[str, float]:
-    """``(kind, eps)`` of a static risk spec: ``"e"``, ``"var:EPS"`` or ``"cvar:EPS"`` (EPS the tail
-    mass in (0, 1]; ``cvar:1`` is the expectation)."""
+    """``(kind, parameter)`` of a static risk spec: ``"e"``, ``"var:EPS"``, ``"cvar:EPS"``,
+    ``"evar:EPS"`` (EPS the tail mass in (0, 1]; EPS = 1 is the expectation) or ``"erm:BETA"``
+    (BETA > 0 the risk aversion of the entropic risk)."""
     if not isinstance(risk, str):
         raise TypeError(f"risk must be a static risk spec such as 'cvar:0.1', got {type(risk).__name__}")
     kind, _, arg = risk.strip().lower().partition(":")
-    if kind in ("erm", "evar"):
-        raise ValueError(f"static {kind.upper()} is not available yet (issue #28); use one of e, var:EPS, cvar:EPS")
     if kind not in STATIC_MEASURES:
-        raise ValueError(f"unknown static risk measure {risk!r}; use e, var:EPS or cvar:EPS (EPS the tail mass)")
+        raise ValueError(
+            f"unknown static risk measure {risk!r}; use e, var:EPS, cvar:EPS, evar:EPS (EPS the tail mass) or erm:BETA"
+        )
     if kind == "e":
         if arg:
             raise ValueError(f"'e' takes no parameter, got {risk!r}")
         return "e", 1.0
     if not arg:
-        raise ValueError(f"{kind!r} needs the tail mass, e.g. '{kind}:0.1'")
+        what = "the risk aversion beta" if kind == "erm" else "the tail mass"
+        raise ValueError(f"{kind!r} needs {what}, e.g. '{kind}:{'0.5' if kind == 'erm' else '0.1'}'")
     try:
-        eps = float(arg)
+        x = float(arg)
     except ValueError:
-        raise ValueError(f"the tail mass in {risk!r} is not a number") from None
-    return kind, check_level(eps, f"static {kind}")
+        raise ValueError(f"the parameter in {risk!r} is not a number") from None
+    if kind == "erm":
+        if not (np.isfinite(x) and x > 0):
+            raise ValueError(
+                f"static erm: the risk aversion beta must be a positive finite number (beta -> 0 is the "
+                f"expectation: use 'e'), got {arg!r}"
+            )
+        return "erm", x
+    return kind, check_level(x, f"static {kind}")
 
 
 @dataclass(frozen=True)
 class StaticSolution:
-    """The answer of :func:`solve_static` or :func:`evaluate_static`.
+    r"""The answer of :func:`solve_static` or :func:`evaluate_static`.
 
     Attributes
     ----------
     value : float
-        :math:`\\rho(C)` from ``ssp.start`` (the minimum over policies, or the given policy's).
+        :math:`\rho(C)` from ``ssp.start`` (the minimum over policies, or the given policy's).
     status : str
-        ``"optimal"`` (certified to ``tol``), ``"optimal_inaccurate"`` or ``"ill_posed"``.
+        ``"optimal"`` (certified to ``tol``), ``"optimal_inaccurate"``, ``"ill_posed"`` (no
+        proper policy, or ERM certified infinite) or ``"max_iter"`` (ERM: finiteness undecided).
     error_bound : float
         The certified relative error of ``value`` (``inf``: none).
     threshold : float
-        :math:`b^*` of VaR and CVaR, in cost units (``nan`` for ``"e"``).
+        :math:`b^*` of VaR and CVaR, in cost units; :math:`\beta` of ERM (the given one) and of
+        EVaR (the minimizing one); ``nan`` for ``"e"``.
     policy : StaticPolicy
-        An optimal policy, acting on (state, accumulated cost).
-    distribution : CostDistribution
-        The exact distribution of :math:`C` under ``policy``.
+        An optimal policy, acting on (state, accumulated cost); stationary for E, ERM and EVaR.
+    distribution : CostDistribution or None
+        The exact distribution of :math:`C` under ``policy`` (``None`` for ERM and EVaR of costs
+        off the ``cost_scale`` grid).
     risk : str
         The normalized spec, e.g. ``"cvar:0.1"``.
     message : str
     stats : dict
-        ``levels`` (budget levels), ``level_solves`` (levels with free steps, one SSP each),
-        ``wall_time``.
+        ``levels`` (budget levels), ``level_solves`` (levels with free steps, one SSP each);
+        ``evaluations`` (ERM policy evaluations), ``beta_points`` (EVaR: every beta solved with
+        its ERM bracket), ``critical_beta`` (an ill-posed ERM: certified finite and infinite
+        betas around the critical one); ``wall_time``.
     """
 
     value: float
@@ -116,7 +148,7 @@ class StaticSolution:
     error_bound: float
     threshold: float
     policy: StaticPolicy = field(repr=False)
-    distribution: CostDistribution = field(repr=False)
+    distribution: CostDistribution | None = field(repr=False)
     risk: str
     message: str = ""
     stats: dict = field(default_factory=dict, repr=False)
@@ -146,23 +178,25 @@ def solve_static(
     risk: str,
     *,
     cost_scale: float = 1.0,
-    tol: float = 1e-8,
+    tol: float | None = None,
     max_bytes: int = MAX_BUDGET_BYTES,
     on_failure: str = "raise",
     tail_tol: float = 1e-13,
+    max_beta: int = 300,
 ) -> StaticSolution:
     """Minimize the static risk of the total cost from ``ssp.start`` over history-dependent policies.
 
     Parameters
     ----------
     ssp : SSP
-    risk : {"e", "var:EPS", "cvar:EPS"}
-        The measure of the total cost, ``EPS`` its tail mass in (0, 1] (see the module
-        docstring; ERM and EVaR are not available yet).
+    risk : {"e", "var:EPS", "cvar:EPS", "erm:BETA", "evar:EPS"}
+        The measure of the total cost, ``EPS`` its tail mass in (0, 1], ``BETA > 0`` the
+        entropic risk's aversion (see the module docstring).
     cost_scale : float, optional
-        Every step cost times ``cost_scale`` must be an integer (default 1: integer costs).
+        VaR and CVaR: every step cost times ``cost_scale`` must be an integer (default 1:
+        integer costs). ERM and EVaR take any costs (the grid only serves ``distribution``).
     tol : float, optional
-        Relative accuracy of status ``"optimal"``.
+        Relative accuracy of status ``"optimal"`` (default :data:`DEFAULT_TOL`: 1e-8, EVaR 1e-4).
     max_bytes : int, optional
         Refuse (``ValueError``, before allocating) budget tables larger than this.
     on_failure : {"raise", "return"}
@@ -171,6 +205,8 @@ def solve_static(
         ``tol``: raise :class:`~ssprisk.ConvergenceError`, or return ``"optimal_inaccurate"``.
     tail_tol : float, optional
         The distribution is propagated until less than this mass is left (``distribution.tail``).
+    max_beta : int, optional
+        EVaR: at most this many ERM solves over beta.
 
     Returns
     -------
@@ -186,20 +222,27 @@ def solve_static(
     (4.0, 2.0, 'optimal')
     >>> ssprisk.solve_static(ssp, "var:0.3").value  # the smallest b with P(C <= b) >= 0.7
     2.0
+    >>> float(np.exp(0.5 * ssprisk.solve_static(ssp, "erm:0.5").value))  # E[e^C/2] = e^.5/(2 - e^.5)
+    4.69348...
+    >>> ssprisk.solve_static(ssp, "erm:0.7", on_failure="return").status  # 0.7 > log 2: infinite
+    'ill_posed'
     """
     check_ssp(ssp)
     kind, eps = parse_static(risk)
     if on_failure not in ("raise", "return"):
         raise ValueError(f"on_failure must be 'raise' or 'return', got {on_failure!r}")
+    tol = DEFAULT_TOL[kind] if tol is None else float(tol)
     t0 = time.perf_counter()
     sol_e = _expected(ssp, on_failure)
     J_E = sol_e.J
+    spec = "e" if kind == "e" else f"{kind}:{eps:g}"
+    if kind in ("erm", "evar"):
+        return _finish(_entropic(ssp, kind, eps, sol_e, tol, on_failure, cost_scale, tail_tol, max_beta), tol,
+                       on_failure, t0)  # fmt: skip
     grid = cost_grid(ssp, J_E, cost_scale)
     fallback = StaticPolicy.stationary(sol_e.policy, grid.scale)
-    spec = "e" if kind == "e" else f"{kind}:{eps:g}"
     if not np.isfinite(J_E[ssp.start]):
-        empty = CostDistribution(np.zeros(0), np.zeros(0), 1.0, 0.0)
-        return StaticSolution(np.inf, ILL_POSED, np.inf, np.nan, fallback, empty, spec, sol_e.message)
+        return StaticSolution(np.inf, ILL_POSED, np.inf, np.nan, fallback, _EMPTY, spec, sol_e.message)
     if kind == "e":
         dist = cost_distribution(ssp, grid, fallback, tail_tol=tail_tol)
         status = OPTIMAL if _expected_certified(sol_e, tol) else OPTIMAL_INACCURATE
@@ -225,6 +268,66 @@ def solve_static(
     out = StaticSolution(value, OPTIMAL if certified else OPTIMAL_INACCURATE, bound, b / grid.scale, policy, dist,
                          spec, msg, stats)  # fmt: skip
     return _finish(out, tol, on_failure, t0)
+
+
+def _entropic(ssp, kind, param, sol_e, tol, on_failure, cost_scale, tail_tol, max_beta) -> StaticSolution:
+    """ERM (``param`` = beta) or EVaR (``param`` = eps) from the certified risk-neutral solve."""
+    J_E, s0 = sol_e.J, ssp.start
+    spec = f"{kind}:{param:g}"
+    fallback = StaticPolicy.stationary(sol_e.policy, cost_scale)
+    if not np.isfinite(J_E[s0]):
+        return StaticSolution(np.inf, ILL_POSED, np.inf, np.nan, fallback, _EMPTY, spec, sol_e.message)
+    model = EntropicModel.build(ssp, J_E, usable(ssp, J_E))
+    e_lower = float(J_E[s0]) * (1.0 - sol_e.stats.error_bound)
+    if kind == "evar" and (param == 1.0 or J_E[s0] == 0.0):
+        # EVaR_1 is the expectation; E[C] = 0 is C = 0 almost surely under the risk-neutral policy
+        value, bound, beta, policy, stats = float(J_E[s0]), sol_e.stats.error_bound, 0.0, sol_e.policy, {}
+        msg = f"static EVaR_{param:g} = E[C] here (" + ("eps = 1)" if param == 1.0 else "C = 0 almost surely)")
+    elif kind == "erm":
+        r = solve_erm(model, param, sol_e.policy, tol=tol)
+        if r.status == ILL_POSED:
+            return _erm_ill_posed(model, r, sol_e, spec, fallback, on_failure)
+        value, bound, beta, policy, msg = r.value, r.relative_error, param, r.policy, r.message
+        stats = {"evaluations": r.evaluations}
+        if r.status == MAX_ITER:
+            return StaticSolution(np.inf, MAX_ITER, np.inf, param, fallback, _EMPTY, spec, msg, stats)
+    else:
+
+        def erm_at(b, warm):
+            if warm is None:
+                return solve_erm(model, b, sol_e.policy, tol=tol, max_sweeps=256)
+            return solve_erm(model, b, warm.policy, tol=tol, max_sweeps=256, V0=warm.V)
+
+        er = evar_search(erm_at, e_lower, param, 1.0 / float(J_E[s0]), tol=tol, max_solves=max_beta)
+        if er.best is None:
+            msg = f"static EVaR_{param:g}: no beta with a finite, certified ERM among {len(er.points)} tried"
+            return StaticSolution(np.inf, MAX_ITER, np.inf, np.nan, fallback, _EMPTY, spec, msg, {})
+        value, bound, beta, policy = er.value, er.relative_error, er.beta, er.best.policy
+        stats = {"beta_points": [(b, r.lower, r.upper) for b, r in er.points]}
+        msg = (f"static EVaR_{param:g}: beta* = {beta:.6g}, certified in [{er.lower:.12g}, {er.upper:.12g}] "
+               f"after {len(er.points)} ERM solves")  # fmt: skip
+    certified = bound <= tol and _expected_certified(sol_e, 1.0)
+    pol = StaticPolicy.stationary(policy, cost_scale)
+    dist = _distribution_if_on_grid(ssp, J_E, pol, tail_tol)
+    return StaticSolution(float(value), OPTIMAL if certified else OPTIMAL_INACCURATE, float(bound), float(beta), pol,
+                          dist, spec, msg, stats)  # fmt: skip
+
+
+def _erm_ill_posed(model, r, sol_e, spec, fallback, on_failure) -> StaticSolution:
+    finite, infinite = critical_beta(model, sol_e.policy)
+    msg = f"{r.message}; the critical beta lies in [{finite:.6g}, {infinite:.6g}] (ERM finite below it)"
+    if on_failure == "raise":
+        raise IllPosedError(f"solve_static({spec!r}): {msg}", states=np.flatnonzero(r.V == np.inf))
+    return StaticSolution(np.inf, ILL_POSED, np.inf, r.beta, fallback, _EMPTY, spec, msg,
+                          {"critical_beta": (finite, infinite), "evaluations": r.evaluations})  # fmt: skip
+
+
+def _distribution_if_on_grid(ssp, J_E, policy: StaticPolicy, tail_tol: float) -> CostDistribution | None:
+    try:
+        grid = cost_grid(ssp, J_E, policy.scale)
+    except ValueError:  # costs off the grid: ERM and EVaR do not need one
+        return None
+    return cost_distribution(ssp, grid, policy, tail_tol=tail_tol)
 
 
 def _cvar(grid, ssp, J_E, n_levels, eps, sol_e):
@@ -287,23 +390,52 @@ def policy_grid(ssp: SSP, policy, *, cost_scale: float = 1.0, on_failure: str = 
     return grid, policy
 
 
-def evaluate_static(ssp: SSP, policy, risk: str, *, cost_scale: float = 1.0, tail_tol: float = 1e-13) -> StaticSolution:
+def evaluate_static(ssp: SSP, policy, risk: str, *, cost_scale: float = 1.0, tail_tol: float = 1e-13,
+                    tol: float | None = None, max_beta: int = 300) -> StaticSolution:  # fmt: skip
     """The static risk of the total cost under a given policy: a stationary one (e.g. a nested-risk
-    optimal policy, ``solve(ssp, "cvar:0.3").policy``) or a :class:`StaticPolicy`, from the exact
-    distribution of its total cost.
+    optimal policy, ``solve(ssp, "cvar:0.3").policy``) or a :class:`StaticPolicy`.
 
-    The value is exact up to the tail mass left out (``distribution.tail``, below ``tail_tol``);
-    status ``"optimal"`` when that tail is below ``tail_tol``.
+    E, VaR and CVaR come from the exact distribution of the policy's total cost: exact up to the
+    tail mass left out (``distribution.tail``, below ``tail_tol``), status ``"optimal"`` when that
+    tail is below ``tail_tol``. ERM and EVaR of a stationary policy are certified like
+    :func:`solve_static`'s (one linear system per beta: :func:`ssprisk.static.entropic.evaluate_erm`);
+    of a budget-dependent policy they come from its distribution, a lower bound by the tail's
+    share (status ``"optimal_inaccurate"`` unless no tail is left).
     """
     check_ssp(ssp)
     kind, eps = parse_static(risk)
+    tol = DEFAULT_TOL[kind] if tol is None else float(tol)
     grid, policy = policy_grid(ssp, policy, cost_scale=cost_scale)
-    dist = cost_distribution(ssp, grid, policy, tail_tol=tail_tol)
-    value = dist.mean() if kind == "e" else dist.var(eps) if kind == "var" else dist.cvar(eps)
-    status = OPTIMAL if dist.tail < tail_tol else OPTIMAL_INACCURATE
     spec = "e" if kind == "e" else f"{kind}:{eps:g}"
+    if kind in ("erm", "evar") and policy.is_stationary and not (kind == "evar" and eps == 1.0):
+        return _entropic_of_policy(ssp, policy, kind, eps, grid, tol, tail_tol, max_beta)
+    dist = cost_distribution(ssp, grid, policy, tail_tol=tail_tol)
+    value = {"e": dist.mean, "var": dist.var, "cvar": dist.cvar, "erm": dist.erm, "evar": dist.evar}[kind]
+    value = value() if kind == "e" or (kind == "evar" and eps == 1.0) else value(eps)
+    exact = dist.tail == 0.0 if kind in ("erm", "evar") else dist.tail < tail_tol
+    status = OPTIMAL if exact else OPTIMAL_INACCURATE
     threshold = np.nan if policy.is_stationary else policy.threshold / grid.scale
     msg = f"the policy's {spec} from its exact cost distribution (tail mass {dist.tail:.1e})"
     return StaticSolution(
         float(value), status, 0.0 if status == OPTIMAL else np.inf, threshold, policy, dist, spec, msg
     )
+
+
+def _entropic_of_policy(ssp, policy: StaticPolicy, kind, param, grid, tol, tail_tol, max_beta) -> StaticSolution:
+    sol_e = _expected(ssp, "raise")
+    model = EntropicModel.build(ssp, sol_e.J, usable(ssp, sol_e.J))
+    pol = policy.fallback
+    spec = f"{kind}:{param:g}"
+    dist = cost_distribution(ssp, grid, policy, tail_tol=tail_tol)
+    if kind == "erm":
+        r = evaluate_erm(model, pol, param, tol=tol)
+        value, bound, beta, msg = r.value, r.relative_error, param, r.message
+        status = r.status if r.status != MAX_ITER or np.isfinite(r.upper) else MAX_ITER
+    else:
+        mean = dist.mean()  # the policy's own expectation, the search's limit beta -> 0
+        er = evar_search(lambda b, _w: evaluate_erm(model, pol, b, tol=tol), mean * (1 - 1e-12), param,
+                         1.0 / max(mean, 1e-300), tol=tol, max_solves=max_beta)  # fmt: skip
+        value, bound, beta = er.value, er.relative_error, er.beta
+        status = OPTIMAL if bound <= tol else OPTIMAL_INACCURATE
+        msg = f"the policy's EVaR_{param:g}: certified in [{er.lower:.12g}, {er.upper:.12g}], beta = {beta:.6g}"
+    return StaticSolution(float(value), status, float(bound), float(beta), policy, dist, spec, msg)

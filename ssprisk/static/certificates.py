@@ -1,0 +1,219 @@
+r"""Certified brackets for the exponential-utility SSP: sub- and super-solutions along the tilted
+horizon, and a proof of divergence.
+
+Notation of :mod:`ssprisk.static.exponential`: values :math:`\hat V` (so :math:`\hat U = e^{\beta
+\hat V}`), ratios :math:`R_a = (M_a \hat U + m_a)/\hat U`, tilted distributions :math:`q_a`, and
+:math:`\tilde Q_a h = R_a\, E_{q_a}[h]` (``h = 0`` on the goal), the rescaled kernel.
+
+**Upper** (a policy :math:`\pi`). Let :math:`e = \max_s (R_\pi - 1)_+` (the evaluation's residual)
+and :math:`h > 0` the *tilted horizon* of :math:`\pi`, :math:`h \ge 1 + \tilde Q_\pi h - \eta` with
+:math:`\eta < 1` (a linear solve, checked). For :math:`W = \hat U (1 + t h)`, :math:`t = e/(1-\eta)`:
+:math:`T_\pi W = \hat U R_\pi + t \hat U \tilde Q_\pi h \le \hat U (1 + e + t(h - 1 + \eta)) = W`, and
+:math:`T_\pi W \le W` with :math:`W` finite gives :math:`U^\pi \le W` (monotonicity:
+:math:`T_\pi^k W \le W` and :math:`T_\pi^k W \to U^\pi`, as :math:`\rho(M_\pi) < 1` by the positive
+:math:`h`). So :math:`V^\pi(s_0) \le \hat V(s_0) + \log(1 + t h(s_0))/\beta`.
+
+**Lower** (the optimum). If :math:`L \le TL` then :math:`L \le U^*` (for any :math:`\mu` with finite
+:math:`U^\mu(s_0)`: :math:`L \le T^k L \le T_\mu^k L \to U^\mu` on the states :math:`\mu` visits).
+Take :math:`L = \hat U (1 - t h)`, :math:`h` the largest tilted horizon over the *tight* actions
+(:math:`R_a - 1 < \tau`; a policy iteration for the maximum, finite when those actions reach the
+goal: positive costs make every tight policy proper), :math:`L = +\infty` on states proved infinite.
+:math:`(TL \ge L)(s)` is :math:`R_a (1 - t E_{q_a} h) \ge 1 - t h(s)` for every action: linear in
+:math:`t`, at most the residual short at :math:`t = 0`, and growing at rate :math:`\ge 1 - \eta` on the
+tight actions, so the least :math:`t` that satisfies all is explicit; it is checked on every action.
+Then :math:`V^*(s_0) \ge \hat V(s_0) + \log(1 - t h(s_0))/\beta`. Both bounds are :math:`\approx`
+residual :math:`\times` tilted horizon, free of :math:`e^{\beta V}`, for every :math:`\beta`.
+
+**Infinite.** If :math:`x \ge 0` and :math:`\lambda > 1` satisfy :math:`\min_a M_a x \ge \lambda x`,
+then :math:`U^* = TU^* \ge \min_a M_a U^* \ge \lambda^k x/\max x` wherever :math:`x > 0` (:math:`U^*
+\ge 1`), so :math:`U^* = \infty` there, and at every state all of whose usable actions reach such a
+state with positive probability. Zero-cost end components (a tight policy that never reaches the
+goal) leave the lower bound void (issue #29): the answer is then ``optimal_inaccurate``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from ssprisk.static.exponential import EntropicModel
+
+__all__ = ["certify_lower", "certify_upper", "infinite_certificate", "TIGHT"]
+
+#: Actions whose one-step ratio exceeds 1 by less than this count as tight in the lower bound.
+TIGHT = 1e-9
+
+_U = np.finfo(float).eps
+
+
+def _horizon(model: EntropicModel, states, gap, q, err, mu: np.ndarray):
+    r"""The tilted horizon of the policy ``mu`` (one action index per row of ``states``, closed
+    under ``mu``): :math:`h = 1 + \tilde Q_\mu h`, and :math:`\eta` (with round-off) such that
+    :math:`h \ge 1 + \tilde Q_\mu h - \eta`; ``(None, inf)`` when there is no positive solution."""
+    import scipy.sparse.linalg as spla  # on first use: import ssprisk stays fast
+
+    S = model.is_goal.size
+    local = np.full(S, -1)
+    local[states] = np.arange(states.size)
+    rows = np.arange(states.size)
+    R = 1.0 + gap[rows, mu]
+    qm = q[rows, mu] * R[:, None]
+    succ = model.succ[states, mu]
+    keep = (qm > 0) & ~model.is_goal[succ] & (local[succ] >= 0)
+    M = sp.csc_array((qm[keep], (np.broadcast_to(rows[:, None], succ.shape)[keep], local[succ[keep]])),
+                     shape=(states.size, states.size))  # fmt: skip
+    with np.errstate(all="ignore"):
+        hl = np.atleast_1d(spla.spsolve(sp.eye_array(states.size, format="csc") - M, np.ones(states.size)))
+    if not (np.all(np.isfinite(hl)) and np.all(hl >= 1.0 - 1e-9)):
+        return None, np.inf
+    h = np.zeros(S)
+    h[states] = hl
+    E = np.sum(qm * np.where(model.is_goal[succ], 0.0, h[succ]), axis=1)
+    K = q.shape[2]
+    slack = (K + 4) * _U * (E + hl) + err[rows, mu] * E
+    return h, float(max(0.0, np.max(E + 1.0 - hl + slack, initial=0.0)))
+
+
+def certify_upper(model: EntropicModel, V: np.ndarray, beta: float, policy: np.ndarray) -> float:
+    """A certified upper bound on :math:`\\mathrm{ERM}_\\beta` of ``policy`` from the start, from its
+    values ``V`` (``inf``: none). See the module."""
+    st = np.flatnonzero(model.reach(policy))
+    if not np.all(np.isfinite(V[st])):
+        return np.inf
+    gap, q, err = model.tilted(V, beta, st)
+    mu = policy[st]
+    h, eta = _horizon(model, st, gap, q, err, mu)
+    if h is None or not eta < 1.0:
+        return np.inf
+    rows = np.arange(st.size)
+    e = float(np.max(np.maximum(gap[rows, mu], 0.0) + err[rows, mu] * (1.0 + gap[rows, mu]), initial=0.0))
+    t = e / (1.0 - eta)
+    return float(V[model.start] + np.log1p(t * h[model.start]) / beta)
+
+
+def _max_horizon(model: EntropicModel, states, gap, q, err, tight, mu: np.ndarray, max_iter: int = 20):
+    """Policy iteration for the largest tilted horizon over the ``tight`` pairs, from ``mu``."""
+    rows = np.arange(states.size)
+    for _ in range(max_iter):
+        h, eta = _horizon(model, states, gap, q, err, mu)
+        if h is None:
+            return None, np.inf
+        val = np.where(tight, (1.0 + gap) * _expected_all(model, q, h, states), -np.inf)
+        best = np.argmax(val, axis=1)
+        better = val[rows, best] > val[rows, mu] * (1 + 1e-12) + 1e-300
+        if not better.any():
+            return h, eta
+        mu = np.where(better, best, mu)
+    return None, np.inf
+
+
+def _expected_all(model: EntropicModel, q: np.ndarray, h: np.ndarray, states: np.ndarray) -> np.ndarray:
+    # E_q[h] per pair, h = 0 on the goal
+    hs = np.where(model.is_goal[model.succ[states]], 0.0, h[model.succ[states]])
+    return np.sum(q * hs, axis=2)
+
+
+def certify_lower(
+    model: EntropicModel, V: np.ndarray, beta: float, policy: np.ndarray, *, single: bool = False
+) -> float:
+    """A certified lower bound on :math:`\\mathrm{ERM}^*_\\beta(s_0)` (``single``: on ``policy``'s
+    own) from values ``V``, finite on the states the bound needs (``-inf``: none). ``V = inf``
+    marks states proved infinite (the caller's duty). See the module."""
+    st = np.flatnonzero(model.reach(policy)) if single else model.states[np.isfinite(V[model.states])]
+    gap, q, err = model.tilted(V, beta, st)
+    rows = np.arange(st.size)
+    mu = policy[st]
+    consider = np.zeros(gap.shape, bool)  # the actions T (or T_pi) minimizes over
+    if single:
+        consider[rows, mu] = True
+    else:
+        consider[:] = model.allowed[st]
+    low = (1.0 + gap) * (1.0 - err) - 1.0  # the pessimistic R_a - 1
+    tight = consider & np.isfinite(gap) & (gap < TIGHT)
+    tight[rows, mu] = True
+    for _ in range(3):
+        h, eta = _max_horizon(model, st, gap, q, err, tight, mu)
+        if h is None or not eta < 1.0:
+            return -np.inf
+        E = _expected_all(model, q, h, st)
+        t = float(np.max(np.where(tight, np.maximum(-low, 0.0), 0.0)) / (1.0 - eta))
+        # every action: R (1 - t E) >= 1 - t h(s), with R pessimistic; the infinite ones hold when t E < 1
+        # every action: R (1 - t E) >= 1 - t h(s), R pessimistic (an infinite successor: L = inf there)
+        with np.errstate(invalid="ignore", over="ignore"):
+            ok = ~consider | ~np.isfinite(gap) | (low - t * (1.0 + low) * E + t * h[st][:, None] >= 0)
+        if ok.all():
+            break
+        tight |= ~ok
+    else:
+        return -np.inf
+    th = t * h[model.start]
+    return float(V[model.start] + np.log1p(-th) / beta) if th < 1.0 else -np.inf
+
+
+def _log_step(model: EntropicModel, y: np.ndarray, beta: float, allowed: np.ndarray) -> np.ndarray:
+    # log of min_a (M_a x)(s) for x = exp(y) on the non-goal states (the goal's share dropped)
+    st = model.states
+    succ = model.succ[st]
+    with np.errstate(divide="ignore"):
+        logp = np.log(model.p[st])
+    z = logp + beta * model.cost[st] + np.where(model.is_goal[succ], -np.inf, y[succ])
+    m = np.max(z, axis=2)
+    fin = np.isfinite(m)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        lse = np.where(fin, m + np.log(np.exp(z - np.where(fin, m, 0.0)[..., None]).sum(axis=2)), -np.inf)
+    out = np.full(y.size, -np.inf)
+    out[st] = np.where(allowed[st], lse, np.inf).min(axis=1)
+    return out
+
+
+def infinite_certificate(model: EntropicModel, beta: float, y0: np.ndarray, *, policy=None, n_iter: int = 2000):
+    r"""The divergence certificate of the module: search :math:`x = e^y \ge 0` with :math:`\min_a M_a x
+    \ge \lambda x`, :math:`\lambda = 1 + 10^{-9}`, by power iteration of :math:`x \mapsto \min_a M_a
+    x` from ``y0`` (over ``policy``'s actions only, if given), pruning the states that fail. Returns
+    the states proved infinite (bool, shape (S,)), none when no certificate is found in ``n_iter``
+    steps."""
+    allowed = model.allowed.copy()
+    if policy is not None:
+        allowed[:] = False
+        allowed[model.states, policy[model.states]] = True
+    y = np.where(model.is_goal, -np.inf, y0 - np.max(y0[model.states]))
+    none = np.zeros(model.is_goal.size, bool)
+    for k in range(n_iter):
+        z = _log_step(model, y, beta, allowed)
+        if k % 25 == 24:
+            cert = _prune(model, y, beta, allowed)
+            if cert.any():
+                return _closure(model, cert, allowed)
+        top = np.max(z[model.states])
+        if not np.isfinite(top):
+            return none
+        y = np.maximum(z - top, -1490.0)  # keep far states tiny but positive
+        y[model.is_goal] = -np.inf
+    return none
+
+
+def _prune(model: EntropicModel, y: np.ndarray, beta: float, allowed: np.ndarray) -> np.ndarray:
+    keep = np.isfinite(y) & ~model.is_goal
+    log_lambda = 1e-9  # far above the round-off of one log-sum-exp
+    while keep.any():
+        yk = np.where(keep, y, -np.inf)
+        z = _log_step(model, yk, beta, allowed)
+        with np.errstate(invalid="ignore"):
+            ok = keep & (z - yk >= log_lambda)
+        if ok.sum() == keep.sum():
+            return keep
+        keep = ok
+    return keep
+
+
+def _closure(model: EntropicModel, cert: np.ndarray, allowed: np.ndarray) -> np.ndarray:
+    # add the states every usable action of which enters the infinite set with positive probability
+    inf_set = cert.copy()
+    st = model.states
+    while True:
+        hits = np.any(model.live[st] & inf_set[model.succ[st]], axis=2)
+        forced = np.all(hits | ~allowed[st], axis=1) & allowed[st].any(axis=1)
+        new = st[forced & ~inf_set[st]]
+        if new.size == 0:
+            return inf_set
+        inf_set[new] = True

@@ -1,0 +1,228 @@
+r"""The exponential-utility model of an SSP: :math:`U^\pi(s) = E^\pi_s[e^{\beta C}]`, its
+Bellman operator in certainty equivalents, and exact policy evaluation.
+
+.. math::
+    (T U)(s) = \min_a \big( M_a U + m_a \big)(s), \qquad M_a(s, s') = \textstyle\sum_k p_k
+    e^{\beta c_k} [s'_k = s' \notin G], \quad m_a(s) = \textstyle\sum_k p_k e^{\beta c_k} [s'_k \in G],
+
+with :math:`U = 1` on the goal. Everything is computed in certainty equivalents :math:`V = \log
+U/\beta` (cost units, :math:`V = 0` on the goal), where :math:`(DV)(s) = \min_a
+\mathrm{ERM}_\beta(c + V(s'))` and nothing overflows. At values :math:`\hat V` the *tilted*
+kernel of a pair is :math:`q_k \propto p_k e^{\beta(c_k + \hat V(s'_k))}` (the maximizer of the
+entropic risk's dual, :math:`\mathrm{ERM}_\beta(X) = E_q[X] - \mathrm{KL}(q \| p)/\beta`), and
+:math:`R_a(s) = e^{\beta(Q_a(s) - \hat V(s))}` the ratio of one Bellman step to :math:`\hat U`; in
+the rescaled coordinates :math:`U = \hat U u`, :math:`M_a` becomes :math:`R_a q` on the non-goal
+atoms. The certificates (:mod:`ssprisk.static.certificates`) are built from these.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from ssprisk.model.mdp import SSP
+
+__all__ = ["EntropicModel", "evaluate_exponential"]
+
+
+@dataclass(frozen=True)
+class EntropicModel:
+    r"""The part of an SSP the entropic DP works on: the states ``X`` the start reaches with the
+    actions a proper policy can use (those whose successors have a finite expected cost).
+    Each row's probabilities are renormalized to sum to 1 exactly: an ERM of small :math:`\beta`
+    would otherwise carry their rounding error divided by :math:`\beta`."""
+
+    succ: np.ndarray  # (S, A, K)
+    p: np.ndarray  # (S, A, K), 0 on null atoms, rows summing to 1
+    cost: np.ndarray  # (S, A, K) step costs, 0 on null atoms
+    live: np.ndarray  # (S, A, K) bool
+    allowed: np.ndarray  # (S, A) bool, False off X and on the goal
+    states: np.ndarray  # (n,) the non-goal states of X
+    is_goal: np.ndarray  # (S,)
+    start: int
+    J_E: np.ndarray  # (S,) expected costs to the goal (a lower bound on every ERM)
+
+    @classmethod
+    def build(cls, ssp: SSP, J_E: np.ndarray, allowed: np.ndarray) -> EntropicModel:
+        succ, prob = ssp.succ, ssp.prob
+        live = prob > 0
+        cost = ssp.cost[:, :, None] + (0.0 if ssp.outcome_cost is None else ssp.outcome_cost)
+        cost = np.where(live, cost, 0.0)
+        allowed = allowed & ~ssp.is_goal[:, None]
+        seen = np.zeros(ssp.n_states, bool)
+        seen[ssp.start] = True
+        frontier = np.array([ssp.start])
+        while frontier.size:  # breadth-first over the usable actions
+            nxt = succ[frontier][live[frontier] & allowed[frontier][:, :, None]]
+            nxt = np.unique(nxt[~seen[nxt]])
+            seen[nxt] = True
+            frontier = nxt[~ssp.is_goal[nxt]]
+        allowed = allowed & seen[:, None]
+        p = np.where(live, prob, 0.0)
+        total = p.sum(axis=2, keepdims=True)
+        p = p / np.where(total > 0, total, 1.0)
+        states = np.flatnonzero(seen & ~ssp.is_goal)
+        return cls(succ, p, cost, live, allowed, states, ssp.is_goal, int(ssp.start), np.asarray(J_E, float))
+
+    def q_values(self, V: np.ndarray, beta: float, states: np.ndarray | None = None, *, with_error: bool = False):
+        r""":math:`Q(s, a) = \mathrm{ERM}_\beta(c + V(s'))`, shape (n, A) over ``states`` (default
+        all of X), ``inf`` on unusable actions and where a successor's value is infinite.
+
+        Computed as :math:`x_\max + \log(1 + S)/\beta`, :math:`S = \sum_k p_k (e^{\beta(x_k -
+        x_\max)} - 1)` (``expm1``/``log1p``): accurate to a few ulps of :math:`x` for every
+        :math:`\beta`, where the plain log-sum-exp loses :math:`u/\beta`. With ``with_error``, also
+        a bound on the relative error of :math:`e^{\beta(Q - V(s))}` (the ratio the certificates
+        use): :math:`4u\beta(|x_\max| + |V(s)|) + ((K + 2)u + u|\log(1+S)|)/(1 + S)`."""
+        st = self.states if states is None else states
+        live = self.live[st]
+        x = np.where(live, self.cost[st] + np.where(self.is_goal[self.succ[st]], 0.0, V[self.succ[st]]), -np.inf)
+        top = np.max(x, axis=2)
+        ok = np.isfinite(top)
+        d = np.where(live & ok[..., None], x - np.where(ok, top, 0.0)[..., None], 0.0)
+        S = np.sum(self.p[st] * np.expm1(beta * d), axis=2)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            log1 = np.log1p(S)
+            q = np.where(ok & self.allowed[st], top + log1 / beta, np.inf)
+        if not with_error:
+            return q
+        K = x.shape[2]
+        u = np.finfo(float).eps
+        # S: same-sign terms, each to 2u; the rows sum to 1 to (K + 1)u/2 (so an absolute (K + 2)u)
+        with np.errstate(invalid="ignore"):
+            err = 4 * u * beta * (np.abs(top) + np.abs(V[st])[:, None]) + ((K + 2) * u + 2 * u * np.abs(log1)) / (1 + S)
+        return q, np.where(np.isfinite(q), err, np.inf)
+
+    def gain(self, beta: float, states: np.ndarray, actions: np.ndarray | None = None) -> np.ndarray:
+        r""":math:`(T\mathbf 1 - 1)(s) = \min_a \sum_k p_k (e^{\beta c_k} - 1)` (or for the given
+        actions): what one step adds to the trivial bound :math:`U \ge 1`."""
+        with np.errstate(over="ignore"):
+            g = np.sum(self.p[states] * np.expm1(beta * self.cost[states]), axis=2)
+        if actions is not None:
+            return g[np.arange(states.size), actions[states]]
+        return np.where(self.allowed[states], g, np.inf).min(axis=1)
+
+    def reach(self, policy: np.ndarray) -> np.ndarray:
+        """The non-goal states the start visits under ``policy`` (bool, shape (S,))."""
+        seen = np.zeros(self.is_goal.size, bool)
+        seen[self.start] = True
+        frontier = np.array([self.start])
+        while frontier.size:
+            nxt = self.succ[frontier, policy[frontier]][self.live[frontier, policy[frontier]]]
+            nxt = np.unique(nxt[~seen[nxt] & ~self.is_goal[nxt]])
+            seen[nxt] = True
+            frontier = nxt
+        return seen & ~self.is_goal
+
+    def tilted(self, V: np.ndarray, beta: float, states: np.ndarray):
+        r"""At values ``V`` (finite on ``states``' successors or ``inf``): ``(gap, q, err)`` of shapes
+        (n, A), (n, A, K), (n, A): :math:`R_a - 1` (``inf`` on unusable actions or infinite
+        successors), the tilted distributions over the atoms, and the relative error of the
+        computed :math:`R_a`."""
+        Q, err = self.q_values(V, beta, states, with_error=True)
+        live = self.live[states]
+        x = np.where(live, self.cost[states] + np.where(self.is_goal[self.succ[states]], 0.0, V[self.succ[states]]),
+                     -np.inf)  # fmt: skip
+        top = np.max(x, axis=2)
+        ok = np.isfinite(top)
+        with np.errstate(invalid="ignore", over="ignore"):
+            w = np.where(live & ok[..., None], self.p[states] * np.exp(beta * (x - np.where(ok, top, 0)[..., None])), 0)
+            q = w / np.where(w.sum(axis=2, keepdims=True) > 0, w.sum(axis=2, keepdims=True), 1.0)
+            gap = np.where(np.isfinite(Q), np.expm1(beta * (Q - V[states][:, None])), np.inf)
+        return gap, q, err
+
+    def backward(self, policy: np.ndarray, within: np.ndarray, seeds: np.ndarray) -> np.ndarray:
+        """The states of ``within`` (bool, shape (S,)) from which ``policy`` reaches ``seeds`` (bool)
+        with positive probability, by one breadth-first search of the reversed policy graph."""
+        import scipy.sparse.csgraph as csgraph  # on first use: import ssprisk stays fast
+
+        S = self.is_goal.size
+        st = np.flatnonzero(within)
+        succ, live = self.succ[st, policy[st]], self.live[st, policy[st]]
+        rows = np.repeat(st, succ.shape[1]).reshape(succ.shape)
+        hub = np.flatnonzero(seeds)  # a virtual node S points to every seed in the reversed graph
+        head = np.concatenate([rows[live], hub])
+        tail = np.concatenate([succ[live], np.full(hub.size, S)])
+        rev = sp.csr_array((np.ones(head.size), (tail, head)), shape=(S + 1, S + 1))
+        order = csgraph.breadth_first_order(rev, S, directed=True, return_predecessors=False)
+        out = np.zeros(S, bool)
+        out[order[order < S]] = True
+        return out & within | seeds & within
+
+
+def _solve_scaled(model: EntropicModel, policy: np.ndarray, beta: float, V_ref: np.ndarray, st: np.ndarray):
+    r""":math:`\delta` of :math:`U = e^{\beta V_\text{ref}}(1 + \delta)` on the states ``st``
+    (closed under ``policy``): :math:`(I - \tilde M)\delta = \sum_k p_k (e^{x_k} - 1)` with
+    :math:`\tilde M` the kernel rescaled by :math:`e^{\beta V_\text{ref}}` and :math:`x_k =
+    \beta(c_k + V_\text{ref}(s'_k) - V_\text{ref}(s))`: the right side, the reference's residual,
+    is computed with ``expm1``, so :math:`\delta` is accurate relative to its own size."""
+    import scipy.sparse.linalg as spla  # on first use: import ssprisk stays fast
+
+    local = np.full(model.is_goal.size, -1)
+    local[st] = np.arange(st.size)
+    a = policy[st]
+    succ, live, p = model.succ[st, a], model.live[st, a], model.p[st, a]
+    to_goal = model.is_goal[succ]
+    x = beta * (model.cost[st, a] + np.where(to_goal, 0.0, V_ref[succ]) - V_ref[st, None])
+    with np.errstate(over="ignore"):
+        w = np.where(live, p * np.exp(x), 0.0)
+        rhs = np.sum(np.where(live, p * np.expm1(x), 0.0), axis=1)
+    if not (np.all(np.isfinite(w)) and np.all(np.isfinite(rhs))):
+        return None
+    keep = live & ~to_goal
+    rows = np.broadcast_to(np.arange(st.size)[:, None], succ.shape)
+    M = sp.csc_array((w[keep], (rows[keep], local[succ[keep]])), shape=(st.size, st.size))
+    with warnings.catch_warnings():  # a singular system (a closed class without the goal) is an answer
+        warnings.simplefilter("ignore")
+        with np.errstate(all="ignore"):
+            delta = np.atleast_1d(spla.spsolve(sp.eye_array(st.size, format="csc") - M, rhs))
+    return delta
+
+
+def _policy_sweeps(model: EntropicModel, policy, beta: float, V: np.ndarray, st: np.ndarray, n: int) -> np.ndarray:
+    V = V.copy()
+    rows = np.arange(st.size)
+    for _ in range(n):
+        q = model.q_values(V, beta, st)[rows, policy[st]]
+        V[st] = np.where(np.isfinite(q), q, V[st])
+    return V
+
+
+def evaluate_exponential(model: EntropicModel, policy: np.ndarray, beta: float, V_ref: np.ndarray) -> np.ndarray:
+    r""":math:`V^\pi` on X (``inf`` where the policy's :math:`E[e^{\beta C}]` is infinite).
+
+    One solve on all of X; a state is *bad* when its solution is not positive and finite or it
+    cannot reach the goal, and so is every state the policy leads to a bad one. (A positive
+    solution on a strongly connected block proves its spectral radius below 1, by Perron-Frobenius;
+    the certificate of :func:`certify_upper` checks this in the end.) The good states are solved
+    again on their own, refined twice against the answer. When the rescaled system overflows
+    (``V_ref`` far below the answer: large :math:`\beta`), the reference is first raised by
+    sweeps of the policy's own operator."""
+    X = np.zeros(model.is_goal.size, bool)
+    X[model.states] = True
+    st = model.states
+    V = np.where(np.isfinite(V_ref), V_ref, np.where(np.isfinite(model.J_E), model.J_E, 0.0))
+    V = np.where(model.is_goal, 0.0, V)
+    for _ in range(4):
+        delta = _solve_scaled(model, policy, beta, V, st)
+        for _ in range(8):
+            if delta is not None and not np.any(np.isinf(delta)):
+                break
+            V = _policy_sweeps(model, policy, beta, V, st, 16)
+            delta = _solve_scaled(model, policy, beta, V, st)
+        if delta is None:
+            return np.full(V.size, np.inf)
+        fine = np.zeros(V.size, bool)
+        fine[st] = np.isfinite(delta) & (delta > -1.0)
+        seeds = X & ~fine | X & ~model.backward(policy, X, model.is_goal)
+        good = X & ~model.backward(policy, X, seeds) & ~seeds
+        V = V.copy()
+        V[st[good[st]]] += np.log1p(delta[good[st]]) / beta
+        V[X & ~good] = np.inf
+        settled = good[st].all() and np.max(np.abs(np.log1p(delta)), initial=0.0) < 1e-15
+        st = np.flatnonzero(good)
+        if settled or st.size == 0:
+            break
+    return V
