@@ -98,7 +98,8 @@ def _max_horizon(model: EntropicModel, states, gap, q, err, tight, mu: np.ndarra
         h, eta = _horizon(model, states, gap, q, err, mu)
         if h is None:
             return None, np.inf
-        val = np.where(tight, (1.0 + gap) * _expected_all(model, q, h, states), -np.inf)
+        with np.errstate(invalid="ignore"):  # inf * 0 off the tight pairs
+            val = np.where(tight, (1.0 + gap) * _expected_all(model, q, h, states), -np.inf)
         best = np.argmax(val, axis=1)
         better = val[rows, best] > val[rows, mu] * (1 + 1e-12) + 1e-300
         if not better.any():

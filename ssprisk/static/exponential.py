@@ -205,6 +205,7 @@ def evaluate_exponential(model: EntropicModel, policy: np.ndarray, beta: float, 
     st = model.states
     V = np.where(np.isfinite(V_ref), V_ref, np.where(np.isfinite(model.J_E), model.J_E, 0.0))
     V = np.where(model.is_goal, 0.0, V)
+    first = True
     for _ in range(4):
         delta = _solve_scaled(model, policy, beta, V, st)
         for _ in range(8):
@@ -216,12 +217,15 @@ def evaluate_exponential(model: EntropicModel, policy: np.ndarray, beta: float, 
             return np.full(V.size, np.inf)
         fine = np.zeros(V.size, bool)
         fine[st] = np.isfinite(delta) & (delta > -1.0)
-        seeds = X & ~fine | X & ~model.backward(policy, X, model.is_goal)
-        good = X & ~model.backward(policy, X, seeds) & ~seeds
+        if first or not fine[st].all():
+            seeds = X & ~fine | X & ~model.backward(policy, X, model.is_goal)
+            good = X & ~model.backward(policy, X, seeds) & ~seeds if seeds.any() else X
+            first = False
         V = V.copy()
         V[st[good[st]]] += np.log1p(delta[good[st]]) / beta
         V[X & ~good] = np.inf
-        settled = good[st].all() and np.max(np.abs(np.log1p(delta)), initial=0.0) < 1e-15
+        # a refinement step leaves an error of about u times the condition: 1e-13 is reached in one
+        settled = good[st].all() and np.max(np.abs(delta), initial=0.0) < 1e-13
         st = np.flatnonzero(good)
         if settled or st.size == 0:
             break
