@@ -27,7 +27,7 @@ from ssprisk.runtime.outputs import MANIFEST, read_manifest, verify_manifest
 
 pytestmark = pytest.mark.xdist_group("two_runs")  # one worker runs the module's second run once
 
-DATA_FILES = ("table1.csv", "table1.md", "sensitivity.csv", "claims.csv", "model_panel.csv")
+DATA_FILES = ("table1.csv", "table1.md", "sensitivity.csv", "claims.csv", "model_panel.csv", "static_vs_nested.csv")
 
 
 @pytest.fixture(scope="module")
@@ -65,11 +65,12 @@ def test_the_manifest_lists_every_output_with_its_checksum_versions_seeds_and_ti
     listed = set(doc["files"])
     assert listed == {p.name for p in out.iterdir()} - {MANIFEST}
     assert {"table1.csv", "timings.csv", "bounds.png", "bounds.pdf", "policies_10x20.png"} <= listed
+    assert {"static_vs_nested.csv", "static_vs_nested.png", "static_vs_nested.pdf"} <= listed
     assert verify_manifest(out) == []
     assert doc["command"] == ["ssprisk", *QUICK, "--out", str(out)]
     assert doc["versions"]["ssprisk"] == ssprisk.__version__ and doc["versions"]["cvxpy"]
     assert doc["seeds"]["table1"] == 2021 and doc["seeds"]["maps"]["10x20"] >= 0
-    assert set(doc["timings_s"]) == {"table1", "sensitivity", "model_panel", "figures", "total"}
+    assert set(doc["timings_s"]) == {"table1", "sensitivity", "model_panel", "static_vs_nested", "figures", "total"}
     assert doc["timings_s"]["total"] >= doc["timings_s"]["table1"] > 0
 
 

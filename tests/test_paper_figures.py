@@ -1,6 +1,8 @@
 """The figures are readable: legends name every colour and marker, arrows are large enough,
 and no text runs over a line or another label."""
 
+import itertools
+
 import matplotlib
 
 matplotlib.use("Agg")
@@ -88,3 +90,19 @@ def test_bounds_figure_text_crosses_no_line_and_the_bound_is_drawn_apart_from_j(
             assert not box.x0 <= xy[0, 0] <= box.x1
     styles = {line.get_label(): (line.get_linestyle(), line.get_marker()) for line in ax.get_lines()}
     assert styles["CVaR: exact J*"][0] == "-" and styles["CVaR: robust bound (= J* here)"] == ("None", "o")
+
+
+def test_static_vs_nested_draws_both_objectives_from_es_point_and_the_floor():
+    base = {"variant": "uniform 0.1 (Table 1)", "floor": 0.3}
+    rows = []
+    for g in ("4x5", "10x10"):
+        rows.append({**base, "grid": g, "objective": "E", "risk": "E", "fr": 0.4})
+        for obj, risk in itertools.product(("nested", "static"), ("CVaR_0.7", "CVaR_0.3", "EVaR_0.7", "EVaR_0.3")):
+            rows.append({**base, "grid": g, "objective": obj, "risk": risk, "fr": 0.6 if obj == "nested" else 0.5})
+    fig = figures.fig_static_vs_nested(pd.DataFrame(rows))
+    assert {"nested", "static", "collision floor"} <= set(legend_labels(fig))
+    for ax in fig.axes:
+        lines = {ln.get_label(): ln for ln in ax.get_lines()}
+        for obj, fr in (("nested", 0.6), ("static", 0.5)):
+            assert list(lines[obj].get_ydata()) == [0.4, fr, fr, fr, fr]  # from E's point, one per measure
+        assert list(lines["collision floor"].get_ydata()) == [0.3, 0.3]

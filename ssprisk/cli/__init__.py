@@ -49,6 +49,7 @@ from ssprisk.paper.reproduction import (
     table1,
     table1_markdown,
 )
+from ssprisk.paper.static_compare import TABLE1_MODEL, static_panel
 from ssprisk.paper.variants import model_panel
 from ssprisk.risk import CVaR, EVaR, Expectation, parse_risk
 from ssprisk.rover.grid import PAPER_SEEDS, PAPER_SIZES, PAPER_UNCERTAIN, RoverGrid
@@ -278,6 +279,10 @@ def _reproduce_tables(args, stage: Path, runs: int, timings: dict):
     panel = model_panel(progress=args.progress)
     panel.to_csv(stage / "model_panel.csv", index=False)
     timings["model_panel"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    static = static_panel(TABLE1_MODEL if args.quick else None)  # --quick: Table 1's model only
+    static.to_csv(stage / "static_vs_nested.csv", index=False)
+    timings["static_vs_nested"] = time.perf_counter() - t0
     # the data files hold no timings, so two runs give byte-identical tables
     times = table[["grid", "risk", *(c for c in (*_TIME_COLUMNS, "time_paper_s") if c in table)]]
     data = table.drop(columns=[c for c in _TIME_COLUMNS if c in table])
@@ -304,7 +309,7 @@ def _reproduce_tables(args, stage: Path, runs: int, timings: dict):
         *(f"| {r.grid} | {r.claim} | {'yes' if r.holds else 'no'} | {r.detail} |" for r in claims.itertuples()),
     ]
     (stage / "table1.md").write_text("\n".join(md) + "\n", encoding="utf-8")
-    return table, sens, claims, panel
+    return table, sens, claims, panel, static
 
 
 def _reproduce(args) -> int:
@@ -315,11 +320,11 @@ def _reproduce(args) -> int:
     t_start = time.perf_counter()
     timings: dict[str, float] = {}
     with staged_folder(out) as stage:  # an interrupt leaves the previous run as it was
-        table, sens, claims, panel = _reproduce_tables(args, stage, runs, timings)
+        table, sens, claims, panel, static = _reproduce_tables(args, stage, runs, timings)
         from ssprisk.paper import figures  # matplotlib only when drawing
 
         t0 = time.perf_counter()
-        n_fig = len(figures.main(stage, table=table, sens=sens, panel=panel, quick=args.quick))
+        n_fig = len(figures.main(stage, table=table, sens=sens, panel=panel, static=static, quick=args.quick))
         timings["figures"] = time.perf_counter() - t0
         names = _finish_stage(stage, out)
     timings["total"] = time.perf_counter() - t_start

@@ -20,6 +20,7 @@ from matplotlib.patches import Patch
 from ssprisk.api import solve
 from ssprisk.model.examples import one_state_example, random_ssp
 from ssprisk.paper.reproduction import PAPER_RISKS, QUICK_SLIPS, SLIPS, sensitivity, table1
+from ssprisk.paper.static_compare import TABLE1_MODEL, static_panel
 from ssprisk.paper.variants import model_panel, stored_study
 from ssprisk.risk import CVaR, EVaR, Expectation
 from ssprisk.rover.grid import RoverGrid, paper_grid
@@ -392,6 +393,38 @@ def fig_model_panel(panel):
     return fig
 
 
+def fig_static_vs_nested(static):
+    """Failure rate (exact, nominal map) of the nested and the static optimal policies, per grid.
+
+    ``static`` is :func:`ssprisk.paper.static_compare.static_panel`'s frame; Table 1's model is
+    drawn (the first model when it is absent). Both lines start at E's point; the dashed line is
+    the map's collision floor.
+    """
+    names = list(dict.fromkeys(static.variant))
+    variant = next((v for v in names if "Table 1" in v), names[0])
+    rows = static[static.variant == variant]
+    grids = list(dict.fromkeys(rows.grid))
+    risks = [r for r in dict.fromkeys(rows.risk) if r != "E"]
+    fig, axes = plt.subplots(1, len(grids), figsize=(3.6 * len(grids), 3.4), sharey=True, squeeze=False)
+    for ax, grid in zip(axes[0], grids, strict=True):
+        g = rows[rows.grid == grid]
+        fr_e = float(g.fr[g.objective == "E"].iloc[0])
+        for obj, marker, color in (("nested", "o", "C0"), ("static", "s", "C1")):
+            h = g[g.objective == obj].set_index("risk").loc[risks]
+            ax.plot(range(len(risks) + 1), [fr_e, *h.fr], marker=marker, color=color, ms=4, lw=1.2, label=obj)
+        ax.axhline(float(g.floor.iloc[0]), color="0.4", ls="--", lw=0.8, label="collision floor")
+        ax.set_xticks(range(len(risks) + 1), ["E", *risks], rotation=35, ha="right", fontsize=8)
+        ax.set_title(f"{grid} grid", fontsize=9)
+        ax.set_ylim(-0.03, 1.03)
+        ax.grid(alpha=0.3)
+    axes[0, 0].set_ylabel("exact failure rate (nominal map)")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.suptitle(f"Nested and static risk of the total cost: model {variant}", fontsize=9, y=0.99)
+    fig.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 0.93), ncol=3, fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0, 1, 0.86))
+    return fig
+
+
 def fig_headroom(study):
     """Headroom (risk-neutral failure rate minus the floor) over random maps, per model and grid."""
     grids = list(dict.fromkeys(study.grid))
@@ -417,14 +450,16 @@ def main(
     table=None,
     sens=None,
     panel=None,
+    static=None,
     runs: int = 2000,
     quick: bool = False,
     progress=None,
 ) -> list[Path]:
     """Regenerate every figure into ``out``; returns the written paths.
 
-    ``table``, ``sens`` and ``panel`` (from :func:`ssprisk.paper.table1`,
-    :func:`ssprisk.paper.sensitivity` and :func:`ssprisk.paper.model_panel`) are computed when not given,
+    ``table``, ``sens``, ``panel`` and ``static`` (from :func:`ssprisk.paper.table1`,
+    :func:`ssprisk.paper.sensitivity`, :func:`ssprisk.paper.model_panel` and
+    :func:`ssprisk.paper.static_compare.static_panel` of Table 1's model) are computed when not given,
     with ``runs`` Monte Carlo runs (``progress``: their bars); the headroom figure draws the
     stored random-map study (:func:`ssprisk.paper.variants.stored_study`).
     """
@@ -443,6 +478,8 @@ def main(
     panel = model_panel(progress=progress) if panel is None else panel
     paths += save(fig_model_panel(panel), out, "model_panel")
     paths += save(fig_headroom(stored_study()), out, "headroom")
+    static = static_panel(TABLE1_MODEL) if static is None else static
+    paths += save(fig_static_vs_nested(static), out, "static_vs_nested")
     return paths
 
 

@@ -48,6 +48,10 @@ EVAR_TOL = 1e-3
 
 _NAMES = {"cvar": "CVaR", "evar": "EVaR"}
 
+#: Table 1's model alone (uniform slip 0.1, passable obstacles): what ``reproduce --quick`` and the
+#: figure compare.
+TABLE1_MODEL = {name: opts for name, opts in MODEL_VARIANTS.items() if "Table 1" in name}
+
 
 def _rows(name: str, grid: RoverGrid, size: str, levels, measures) -> list[dict]:
     ssp = grid.ssp
