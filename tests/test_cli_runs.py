@@ -211,6 +211,7 @@ def test_progress_on_a_small_model_stays_quiet_and_a_bad_value_is_a_type_error(c
 def test_the_dcp_shows_dccp_iterations_and_restores_dccps_logger(capsys):
     import logging
 
+    pytest.importorskip("dccp")  # its import sets its logger's level: compare with the level after it
     logger = logging.getLogger("dccp")
     level, handlers = logger.level, list(logger.handlers)
     sol = solve(RoverGrid(3, 3, seed=0).ssp, CVaR(0.7), method="dcp", progress=True)
