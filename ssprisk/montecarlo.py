@@ -288,6 +288,7 @@ def _rollouts(ssp: SSP, pol, runs, rng, max_steps, maps, fail, progress, edges=N
     state = np.full(runs, ssp.start, dtype=np.int64)
     outcome = np.zeros(runs, dtype=np.int8)
     costs = np.zeros(runs)
+    units = np.zeros(runs, dtype=np.int64)  # a budget policy's cost so far, in its own grid units
     lengths = np.zeros(runs, dtype=np.int64)
     active = np.arange(runs)
     pbar = bar(total=runs, desc="Monte Carlo", unit="run", progress=progress)
@@ -301,15 +302,18 @@ def _rollouts(ssp: SSP, pol, runs, rng, max_steps, maps, fail, progress, edges=N
             rows = (s,)
             c_rows, cum_rows = cost[s], cum[s]
         else:  # the action depends on the run's cost so far: gather its (s, a) rows
-            rows = (s, _budget_actions(static[0], s, costs[active]))
+            rows = (s, _budget_actions(static[0], s, units[active]))
             c_rows, cum_rows = ssp.cost[rows], _cumulative(pad, rows)
-        costs[active] += c_rows
         lengths[active] += 1
         u = rng.random(active.size)
         k = (u[:, None] > cum_rows).sum(axis=1)
         at = (*rows, k)
+        costs[active] += c_rows  # the order of the two additions is the stationary path's, as before
         if tc is not None:
             costs[active] += tc[at] if static is None else pad[2][at]
+        if static is not None:
+            step = c_rows if pad[2] is None else c_rows + pad[2][at]
+            units[active] += static[0].units(step)
         nxt = succ[at] if static is None else pad[0][at]
         state[active] = nxt
         hit = maps[active, nxt] if maps is not None else fail[nxt]
@@ -345,8 +349,8 @@ def _check_table(ssp: SSP, policy: StaticPolicy) -> None:
 
 
 def _budget_actions(policy: StaticPolicy, s: np.ndarray, paid: np.ndarray) -> np.ndarray:
-    """The actions of a budget-dependent policy at states ``s`` after costs ``paid`` (one per run)."""
-    left = policy.threshold - np.rint(paid * policy.scale).astype(np.int64)
+    """The actions of a budget-dependent policy at states ``s`` after ``paid`` grid units (one per run)."""
+    left = policy.threshold - paid
     inside = (left >= 0) & (left < policy.table.shape[0])
     a = policy.fallback[s].copy()
     a[inside] = policy.table[left[inside], s[inside]]

@@ -154,8 +154,13 @@ def test_risk_aversion_orders_the_static_values():
 def test_costs_on_a_grid_of_tenths_with_cost_scale():
     ssp, coarse = geometric(0.5, cost=0.3), geometric(0.5, cost=3.0)
     with pytest.raises(ValueError, match=r"state 0, action 0 .*cost_scale="):
-        solve_static(ssp, "cvar:0.3")
+        solve_static(ssp, "cvar:0.3", cost_scale=1)  # an explicit grid the costs are not on
     fine = solve_static(ssp, "cvar:0.3", cost_scale=10)
+    auto = solve_static(ssp, "cvar:0.3")  # off the integers: the bracket's first grid is the cost's own
+    assert (
+        auto.value == pytest.approx(fine.value, rel=1e-12)
+        and auto.stats["bracket"][1] - auto.stats["bracket"][0] < 1e-9
+    )
     assert fine.value == pytest.approx(solve_static(coarse, "cvar:0.3").value / 10, rel=1e-12)
     assert fine.policy.action(0, 0.6) == 0
 
@@ -334,3 +339,46 @@ def test_simulate_refuses_a_budget_table_with_unavailable_actions():
     table = np.array([[0, 0], [1, 0]], dtype=np.int8)
     with pytest.raises(ValueError, match="unavailable action 1 at state 0 with 1 budget units left"):
         ssprisk.simulate(ssp, StaticPolicy(table, 1, np.array([0, 0])), runs=10, progress=False)
+
+
+def two_cost_chain() -> SSP:
+    """State 0 pays 0.37 a step and moves on with probability 1/2; state 1 pays 1.13 a step and
+    reaches the goal with probability 0.6: C = 0.37 N0 + 1.13 N1, N0 ~ Geom(1/2), N1 ~ Geom(0.6)."""
+    P = np.array([[[0.5, 0.5, 0.0], [0.0, 0.4, 0.6], [0.0, 0.0, 1.0]]])
+    return SSP.from_dense(P, [[0.37], [1.13], [0.0]], goal=2, start=0)
+
+
+def two_cost_law(n: int = 80):
+    k = np.arange(1, n + 1)
+    x = (0.37 * k[:, None] + 1.13 * k[None, :]).ravel()
+    p = (0.5 * 0.5 ** (k - 1))[:, None] * (0.6 * 0.4 ** (k - 1))[None, :]
+    order = np.argsort(x)
+    return x[order], p.ravel()[order]
+
+
+@pytest.mark.parametrize("kind", ["cvar", "var"])
+def test_costs_off_any_grid_get_a_certified_bracket_that_closes_with_the_grid(kind):
+    ssp = two_cost_chain()
+    x, px = two_cost_law()
+    eps = 0.2
+    exact = cvar_of(x, px, eps) if kind == "cvar" else var_of(x, px, eps)
+    coarse = solve_static(ssp, f"{kind}:{eps}", tol=1e-12, max_levels=200, on_failure="return")
+    fine = solve_static(ssp, f"{kind}:{eps}", tol=1e-12, max_levels=3000, on_failure="return")
+    for sol in (coarse, fine):
+        lo, hi = sol.stats["bracket"]
+        assert lo - 1e-12 <= exact <= hi + 1e-12 and sol.value == pytest.approx(hi, rel=sol.error_bound + 1e-12)
+        assert sol.status == "optimal_inaccurate" and sol.distribution is None
+        assert sol.policy.rounding == "up"
+    assert np.diff(fine.stats["bracket"])[0] < np.diff(coarse.stats["bracket"])[0] / 4
+    with pytest.raises(ValueError, match="cost_scale=None"):
+        solve_static(ssp, f"{kind}:{eps}", cost_scale=1.0)
+
+
+def test_the_policy_of_an_off_grid_bracket_runs_on_the_true_costs():
+    ssp = two_cost_chain()
+    sol = solve_static(ssp, "cvar:0.2", tol=1e-2, on_failure="return")
+    runs = ssprisk.simulate(ssp, sol.policy, runs=20_000, seed=3, progress=False)
+    costs = np.sort(runs.costs)
+    tail = costs[int(np.ceil(0.8 * costs.size)) :].mean()  # the empirical CVaR_0.2 of the true costs
+    lo, hi = sol.stats["bracket"]
+    assert tail <= hi * 1.03 and tail >= lo * 0.97

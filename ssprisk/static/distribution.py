@@ -43,12 +43,17 @@ class StaticPolicy:
         the table.
     scale : float
         Costs are grid units divided by ``scale``.
+    rounding : {"exact", "up"}
+        How a step's cost becomes grid units: exactly (costs on the grid), or rounded up (the
+        policy of the upper end of :func:`ssprisk.static.solve_static`'s bracket for costs off
+        any grid: it acts on the sum of the rounded-up step costs, :meth:`units`).
     """
 
     table: np.ndarray = field(repr=False)
     threshold: int
     fallback: np.ndarray = field(repr=False)
     scale: float = 1.0
+    rounding: str = "exact"
 
     @classmethod
     def stationary(cls, policy, scale: float = 1.0) -> StaticPolicy:
@@ -67,8 +72,16 @@ class StaticPolicy:
             return self.table[left]
         return self.fallback
 
+    def units(self, cost) -> np.ndarray:
+        """Grid units of step costs (``rounding="up"``: rounded up; else to the nearest unit)."""
+        scaled = np.asarray(cost, dtype=float) * self.scale
+        if self.rounding == "up":
+            return np.ceil(scaled - 1e-12 * np.maximum(1.0, np.abs(scaled))).astype(np.int64)
+        return np.rint(scaled).astype(np.int64)
+
     def action(self, state: int, accumulated_cost: float = 0.0) -> int:
-        """The action at ``state`` after ``accumulated_cost`` (in cost units) has been paid."""
+        """The action at ``state`` after ``accumulated_cost`` (in cost units) has been paid
+        (``rounding="up"``: the sum of the rounded-up step costs, ``units(c).sum() / scale``)."""
         return int(self.actions_at(round(float(accumulated_cost) * self.scale))[int(state)])
 
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from ssprisk.model.mdp import SSP
 
-__all__ = ["CostGrid", "cost_grid", "usable", "budget_bytes", "MAX_BUDGET_BYTES"]
+__all__ = ["CostGrid", "cost_grid", "usable", "on_grid", "rounded_ssp", "budget_bytes", "MAX_BUDGET_BYTES"]
 
 #: The default cap on the memory of the budget tables (values and policies of every level).
 MAX_BUDGET_BYTES = 4 * 2**30
@@ -53,35 +53,63 @@ class CostGrid:
     free: bool
 
 
-def cost_grid(ssp: SSP, J_E: np.ndarray, cost_scale: float = 1.0) -> CostGrid:
+def cost_grid(ssp: SSP, J_E: np.ndarray, cost_scale: float = 1.0, rounding: str = "exact") -> CostGrid:
     """The :class:`CostGrid` of ``ssp``, given its expected costs to the goal ``J_E`` (shape (S,)).
+
+    ``rounding="exact"`` requires every step cost times ``cost_scale`` to be an integer;
+    ``"down"``/``"up"`` round each step cost down/up to the grid (the bracket of
+    :func:`ssprisk.static.solve_static` for costs off any grid; products within 1e-12 of an
+    integer count as on it).
 
     Raises
     ------
     ValueError
-        When a step cost times ``cost_scale`` is not an integer (naming the state, action and
-        cost, with the remedy), or ``cost_scale`` is not a positive finite number.
+        When a step cost times ``cost_scale`` is not an integer (``"exact"``: naming the state,
+        action and cost, with the remedy), or ``cost_scale`` is not a positive finite number.
     """
     if isinstance(cost_scale, bool) or not np.isfinite(cost_scale) or not cost_scale > 0:
         raise ValueError(f"cost_scale must be a positive finite number, got {cost_scale!r}")
+    if rounding not in ("exact", "down", "up"):
+        raise ValueError(f"rounding must be 'exact', 'down' or 'up', got {rounding!r}")
     succ, prob = ssp.succ, ssp.prob
     step = ssp.cost[:, :, None] + (0.0 if ssp.outcome_cost is None else ssp.outcome_cost)
     live = prob > 0
     scaled = np.where(live, step * cost_scale, 0.0)
-    steps = np.rint(scaled)
+    slack = 1e-12 * np.maximum(1.0, np.abs(scaled))
+    steps = {"exact": np.rint(scaled), "down": np.floor(scaled + slack), "up": np.ceil(scaled - slack)}[rounding]
     bad = live & (np.abs(scaled - steps) > 1e-9 * np.maximum(1.0, np.abs(scaled)))
-    if bad.any():
+    if rounding == "exact" and bad.any():
         s, a, k = (int(i) for i in np.argwhere(bad)[0])
         raise ValueError(
             f"static risk needs step costs on a common grid: cost_scale={cost_scale:g} times the cost "
             f"{step[s, a, k]:.17g} of state {s}, action {a} (to state {int(succ[s, a, k])}) is not an integer; "
-            "pass cost_scale= such that every cost times it is an integer (for example 10 for costs in tenths)"
+            "pass cost_scale= such that every cost times it is an integer (for example 10 for costs in tenths), "
+            "or cost_scale=None for a certified bracket between costs rounded down and up"
         )
     finite = np.isfinite(J_E)
     allowed = usable(ssp, J_E)
     zero_move = live & (steps == 0) & ~ssp.is_goal[succ] & allowed[:, :, None]
     zero_move[ssp.is_goal] = False
     return CostGrid(succ, prob, steps.astype(np.int64), float(cost_scale), allowed, finite, bool(zero_move.any()))
+
+
+def on_grid(ssp: SSP, cost_scale: float = 1.0) -> bool:
+    """Whether every step cost times ``cost_scale`` is an integer (to 1e-9)."""
+    step = ssp.cost[:, :, None] + (0.0 if ssp.outcome_cost is None else ssp.outcome_cost)
+    scaled = np.where(ssp.prob > 0, step * cost_scale, 0.0)
+    return bool(np.all(np.abs(scaled - np.rint(scaled)) <= 1e-9 * np.maximum(1.0, np.abs(scaled))))
+
+
+def rounded_ssp(ssp: SSP, cost_scale: float, rounding: str) -> SSP:
+    """``ssp`` with every step cost rounded ``"down"`` or ``"up"`` to the grid of ``cost_scale``
+    (as outcome costs; the same transitions, goal and start)."""
+    step = ssp.cost[:, :, None] + (0.0 if ssp.outcome_cost is None else ssp.outcome_cost)
+    live = ssp.prob > 0
+    scaled = np.where(live, step * cost_scale, 0.0)
+    slack = 1e-12 * np.maximum(1.0, np.abs(scaled))
+    units = np.floor(scaled + slack) if rounding == "down" else np.ceil(scaled - slack)
+    return SSP(ssp.succ, ssp.prob, np.zeros(ssp.cost.shape), ssp.goals, ssp.start, available=ssp.available,
+               outcome_cost=np.where(live, units / cost_scale, 0.0))  # fmt: skip
 
 
 def usable(ssp: SSP, J_E: np.ndarray) -> np.ndarray:

@@ -50,6 +50,7 @@ The confidence-level decomposition of Chow et al. (2015) is not exact (Hau et al
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -64,7 +65,7 @@ from ssprisk.static.distribution import CostDistribution, StaticPolicy, cost_dis
 from ssprisk.static.entropic import critical_beta, evaluate_erm, solve_erm
 from ssprisk.static.evar import evar_search
 from ssprisk.static.exponential import EntropicModel
-from ssprisk.static.grid import MAX_BUDGET_BYTES, budget_bytes, cost_grid, usable
+from ssprisk.static.grid import MAX_BUDGET_BYTES, budget_bytes, cost_grid, on_grid, rounded_ssp, usable
 from ssprisk.status import CONVERGED, ILL_POSED, MAX_ITER, OPTIMAL, OPTIMAL_INACCURATE
 
 __all__ = ["StaticSolution", "solve_static", "evaluate_static", "parse_static", "policy_grid", "STATIC_MEASURES"]
@@ -177,12 +178,13 @@ def solve_static(
     ssp: SSP,
     risk: str,
     *,
-    cost_scale: float = 1.0,
+    cost_scale: float | None = None,
     tol: float | None = None,
     max_bytes: int = MAX_BUDGET_BYTES,
     on_failure: str = "raise",
     tail_tol: float = 1e-13,
     max_beta: int = 300,
+    max_levels: int = 20_000,
 ) -> StaticSolution:
     """Minimize the static risk of the total cost from ``ssp.start`` over history-dependent policies.
 
@@ -193,8 +195,12 @@ def solve_static(
         The measure of the total cost, ``EPS`` its tail mass in (0, 1], ``BETA > 0`` the
         entropic risk's aversion (see the module docstring).
     cost_scale : float, optional
-        VaR and CVaR: every step cost times ``cost_scale`` must be an integer (default 1:
-        integer costs). ERM and EVaR take any costs (the grid only serves ``distribution``).
+        VaR and CVaR are exact on a cost grid: every step cost times ``cost_scale`` an integer.
+        Default (None): exact for integer costs; for costs off any grid, a certified bracket
+        between the models with every step cost rounded down and up to a grid, refined (the
+        grid halved) until it meets ``tol`` or the budget tables reach ``max_bytes`` (then
+        ``"optimal_inaccurate"`` with the bracket in ``stats["bracket"]``). ERM and EVaR take any
+        costs (the grid only serves ``distribution``).
     tol : float, optional
         Relative accuracy of status ``"optimal"`` (default :data:`DEFAULT_TOL`: 1e-8, EVaR 1e-4).
     max_bytes : int, optional
@@ -207,6 +213,9 @@ def solve_static(
         The distribution is propagated until less than this mass is left (``distribution.tail``).
     max_beta : int, optional
         EVaR: at most this many ERM solves over beta.
+    max_levels : int, optional
+        Costs off any grid: refine the bracket's grid while its budget DP has at most this many
+        levels (the bracket closes like the grid step: each halving doubles the work).
 
     Returns
     -------
@@ -236,10 +245,20 @@ def solve_static(
     sol_e = _expected(ssp, on_failure)
     J_E = sol_e.J
     spec = "e" if kind == "e" else f"{kind}:{eps:g}"
+    off_grid = cost_scale is None and not on_grid(ssp)
+    scale = 1.0 if cost_scale is None else cost_scale
     if kind in ("erm", "evar"):
-        return _finish(_entropic(ssp, kind, eps, sol_e, tol, on_failure, cost_scale, tail_tol, max_beta), tol,
+        return _finish(_entropic(ssp, kind, eps, sol_e, tol, on_failure, scale, tail_tol, max_beta), tol,
                        on_failure, t0)  # fmt: skip
-    grid = cost_grid(ssp, J_E, cost_scale)
+    if off_grid and kind == "e":  # no grid needed, and no distribution on one
+        status = OPTIMAL if _expected_certified(sol_e, tol) else OPTIMAL_INACCURATE
+        pol = StaticPolicy.stationary(sol_e.policy)
+        out = StaticSolution(float(J_E[ssp.start]), status, sol_e.stats.error_bound, np.nan, pol, None, spec,
+                             sol_e.message, {"levels": 0})  # fmt: skip
+        return _finish(out, tol, on_failure, t0)
+    if off_grid:
+        return _finish(_off_grid(ssp, kind, eps, sol_e, tol, max_bytes, tail_tol, max_levels), tol, on_failure, t0)
+    grid = cost_grid(ssp, J_E, scale)
     fallback = StaticPolicy.stationary(sol_e.policy, grid.scale)
     if not np.isfinite(J_E[ssp.start]):
         return StaticSolution(np.inf, ILL_POSED, np.inf, np.nan, fallback, _EMPTY, spec, sol_e.message)
@@ -268,6 +287,50 @@ def solve_static(
     out = StaticSolution(value, OPTIMAL if certified else OPTIMAL_INACCURATE, bound, b / grid.scale, policy, dist,
                          spec, msg, stats)  # fmt: skip
     return _finish(out, tol, on_failure, t0)
+
+
+def _off_grid(ssp, kind, eps, sol_e, tol, max_bytes, tail_tol, max_levels) -> StaticSolution:
+    r"""VaR or CVaR of costs off any grid: the certified bracket :math:`\rho^*(C_\downarrow) \le
+    \rho^*(C) \le \rho^*(C_\uparrow)`, with every step cost rounded down and up to the grid of
+    step :math:`h` (for each policy, history-dependent or not, :math:`C_\downarrow \le C \le
+    C_\uparrow` run by run, and VaR and CVaR are monotone; the minima keep the order). The grid
+    starts at the smallest positive step cost and halves until the bracket is within ``tol``.
+    The value and the policy are the upper model's: the policy, run on the true costs, does at
+    least as well (its cost is at most the rounded-up one), acting on the sum of the rounded-up
+    step costs (``policy.rounding == "up"``). The bracket's width is about the grid step times
+    the steps a run takes; the refinement stops at ``max_levels`` budget levels."""
+    step = np.broadcast_to(ssp.cost[:, :, None] + (0.0 if ssp.outcome_cost is None else ssp.outcome_cost),
+                           ssp.prob.shape)  # fmt: skip
+    positive = step[(ssp.prob > 0) & (step > 0)]
+    scale = 1.0 / float(positive.min())
+    J0 = float(sol_e.J[ssp.start])
+    while budget_bytes(int(2 * J0 * scale / eps) + 2, ssp.n_states, ssp.n_actions, ssp.succ.shape[2]) > max_bytes:
+        scale /= 2  # coarser than the smallest cost: some steps round down to 0
+    floor_e = J0 * (1.0 - sol_e.stats.error_bound) if kind == "cvar" else 0.0
+    tried, best = [], None
+    for _ in range(30):
+        opts = {"cost_scale": scale, "tol": tol, "max_bytes": max_bytes, "on_failure": "return", "tail_tol": tail_tol}
+        try:
+            ends = [solve_static(rounded_ssp(ssp, scale, r), f"{kind}:{eps!r}", **opts) for r in ("down", "up")]
+        except ValueError:  # the finer grid's tables would pass max_bytes
+            break
+        lo = max(ends[0].value * (1.0 - ends[0].error_bound), floor_e)
+        hi = ends[1].value * (1.0 + ends[1].error_bound)
+        tried.append((scale, lo, hi))
+        best = (ends[1], lo, hi)
+        if hi - lo <= tol * abs(hi) or 2 * scale * J0 / eps > max_levels:
+            break
+        scale *= 2
+    if best is None:
+        raise ValueError(f"solve_static({kind}:{eps:g}): even the coarsest cost grid passes max_bytes={max_bytes}")
+    up, lo, hi = best
+    bound = (hi - lo) / max(abs(up.value), 1e-300)
+    policy = dataclasses.replace(up.policy, rounding="up")
+    msg = (f"static {kind.upper()}_{eps:g} of costs off any grid: certified in [{lo:.12g}, {hi:.12g}] with step "
+           f"costs rounded down and up to a grid of {1 / tried[-1][0]:.3g} ({len(tried)} grids)")  # fmt: skip
+    stats = {"bracket": (lo, hi), "cost_scales": [t[0] for t in tried], "levels": up.stats.get("levels", 0)}
+    status = OPTIMAL if bound <= tol else OPTIMAL_INACCURATE
+    return StaticSolution(up.value, status, bound, up.threshold, policy, None, f"{kind}:{eps:g}", msg, stats)
 
 
 def _entropic(ssp, kind, param, sol_e, tol, on_failure, cost_scale, tail_tol, max_beta) -> StaticSolution:
@@ -384,7 +447,8 @@ def policy_grid(ssp: SSP, policy, *, cost_scale: float = 1.0, on_failure: str = 
     (CostGrid, StaticPolicy)
     """
     scale = policy.scale if isinstance(policy, StaticPolicy) else cost_scale
-    grid = cost_grid(ssp, _expected(ssp, on_failure).J, scale)
+    rounding = policy.rounding if isinstance(policy, StaticPolicy) else "exact"
+    grid = cost_grid(ssp, _expected(ssp, on_failure).J, scale, rounding)
     if not isinstance(policy, StaticPolicy):
         policy = StaticPolicy.stationary(ssp.check_policy(policy), grid.scale)
     return grid, policy
