@@ -46,10 +46,15 @@ def add_model_arguments(s: argparse.ArgumentParser) -> None:
     s.add_argument("--gym", default=None, help="a Gymnasium toy-text id, e.g. CliffWalking-v1 (default: none)")
     s.add_argument(
         "--objective", choices=("nested", "static"), default="nested",
-        help="nested risk (the paper's, default) or static risk of the total cost (e, var:EPS, cvar:EPS)",
+        help="nested risk (the paper's, default) or static risk of the total cost "
+             "(e, var:EPS, cvar:EPS, erm:BETA, evar:EPS)",
     )  # fmt: skip
     s.add_argument(
-        "--cost-scale", type=float, default=1.0, help="static risk: costs times this are integers (default 1)"
+        "--cost-scale",
+        type=float,
+        default=None,
+        help="static VaR/CVaR: costs times this are integers (default: exact for integer costs, else a certified "
+        "bracket between costs rounded down and up)",
     )
     s.add_argument(
         "--out", default=None, help="write the value, status, bound and policy to this JSON file (default: none)"
