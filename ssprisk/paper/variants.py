@@ -15,7 +15,8 @@ numbers instead of guesses:
 * :func:`random_map_study` repeats the question on many seeded random layouts at the paper's
   25% density: on what share of maps does the failure rate fall by at least five points
   with risk aversion, and how much headroom (risk-neutral failure rate minus floor) do maps
-  have? It runs through :func:`ssprisk.batch.sweep.sweep`.
+  have? It runs through :func:`ssprisk.batch.sweep.sweep`, and asks it of the static risk of
+  the total cost too (:data:`STUDY_STATIC_RISKS`, :func:`ssprisk.solve_static`).
 
 Every variant's parameters are round values fixed before looking at any result; none is
 tuned to the paper's numbers.
@@ -33,6 +34,7 @@ from ssprisk.api import solve
 from ssprisk.batch.sweep import sweep
 from ssprisk.risk import RiskMeasure
 from ssprisk.rover.grid import PAPER_SIZES, PAPER_UNCERTAIN, RoverGrid, paper_grid_spec
+from ssprisk.static import parse_static
 from ssprisk.status import CONVERGED, ILL_POSED
 
 __all__ = [
@@ -44,6 +46,7 @@ __all__ = [
     "study_summary",
     "stored_study",
     "corridor_drift",
+    "STUDY_STATIC_RISKS",
 ]
 
 #: The candidate models: name -> RoverGrid options (slip, slip_model, obstacle_mode, collision_cost).
@@ -66,6 +69,10 @@ APPROX_ACCURACY = 1e-3
 SAME_ORDER = 10.0
 #: The drop in failure rate (E to the most risk-averse level) that counts as "falls".
 FALL_MARGIN = 0.05
+#: The static measures of the stored random-map study; static EVaR is certified to
+#: :data:`STUDY_EVAR_TOL` (its bracket over beta closes like the square root of the work).
+STUDY_STATIC_RISKS = ("cvar:0.7", "cvar:0.3", "evar:0.7", "evar:0.3")
+STUDY_EVAR_TOL = 1e-3
 
 
 def _risk_names(risks) -> list[str]:
@@ -176,6 +183,7 @@ def random_map_study(
     sizes=PAPER_SIZES,
     variants: dict | None = None,
     risks=PANEL_RISKS,
+    static_risks=(),
     first_seed: int = 0,
     executor=None,
     out=None,
@@ -187,51 +195,89 @@ def random_map_study(
     the paper's numbers of uncertain obstacles) for every size and variant (default: all of
     :data:`MODEL_VARIANTS`), solved for every measure through :func:`ssprisk.batch.sweep.sweep`
     (``executor`` and ``out`` are the sweep's: the local pool by default, ``out=`` makes it
-    resumable).
+    resumable). ``static_risks`` (e.g. :data:`STUDY_STATIC_RISKS`) adds the static risk of the
+    total cost: :func:`ssprisk.solve_static`'s optimal policies (EVaR to :data:`STUDY_EVAR_TOL`).
 
     Returns
     -------
     pandas.DataFrame
         One row per (variant, grid, map): the exact nominal collision probability of each
-        measure's policy (``fr_E, fr_CVaR_0.7, ...``), the ``floor``, the ``headroom`` (``fr_E
-        - floor``), and ``falls_cvar`` / ``falls_evar``: the rate falls monotonically from E
-        through level 0.7 to level 0.3 by at least :data:`FALL_MARGIN` (five points).
+        measure's policy (``fr_E, fr_CVaR_0.7, ...``; static ones ``fr_static_CVaR_0.7, ...``),
+        the ``floor``, the ``headroom`` (``fr_E - floor``), and ``falls_cvar`` / ``falls_evar``
+        (with static measures also ``falls_static_cvar`` / ``falls_static_evar``): the rate
+        falls monotonically from E through level 0.7 to level 0.3 by at least
+        :data:`FALL_MARGIN` (five points).
     """
     if isinstance(n_maps, bool) or not isinstance(n_maps, int | np.integer) or n_maps < 1:
         raise ValueError(f"n_maps must be a positive integer, got {n_maps!r}")
     variants = MODEL_VARIANTS if variants is None else variants
     names = _risk_names(risks)
     seeds = list(range(int(first_seed), int(first_seed) + int(n_maps)))
-    specs = [
-        {"grid": f"{M}x{N}", "map_seed": seeds, "n_uncertain": PAPER_UNCERTAIN.get((M, N), 0), "risk": names,
-         "floor": True, **opts}
-        for opts in variants.values() for M, N in sizes
-    ]  # fmt: skip
-    rec = sweep(specs, executor=executor, out=out, progress=progress)
-    rec = rec.assign(variant=[name for name in variants for _ in sizes for _ in seeds for _ in names])
+    base = [({"grid": f"{M}x{N}", "map_seed": seeds, "n_uncertain": PAPER_UNCERTAIN.get((M, N), 0), **opts}, name)
+            for name, opts in variants.items() for M, N in sizes]  # fmt: skip
+    rec = _labelled(sweep([{**b, "risk": names, "floor": True} for b, _ in base], executor=executor, out=out,
+                          progress=progress), base, len(names))  # fmt: skip
+    static = pd.DataFrame(columns=["variant", "grid", "map_seed", "risk", "fr_nominal"])
+    if static_risks:
+        groups = [[r for r in static_risks if parse_static(r)[0] != "evar"],
+                  [r for r in static_risks if parse_static(r)[0] == "evar"]]  # fmt: skip
+        frames = []
+        for group, tol in zip(groups, (None, STUDY_EVAR_TOL), strict=True):
+            if group:
+                extra = {"objective": "static", **({"tol": tol} if tol else {})}
+                specs = [{**b, "risk": list(group), **extra} for b, _ in base]
+                frames.append(_labelled(sweep(specs, executor=executor, out=out, progress=progress), base, len(group)))
+        static = pd.concat(frames, ignore_index=True)
+    return _study_rows(rec, static)
+
+
+def _labelled(rec: pd.DataFrame, base: list, n_risks: int) -> pd.DataFrame:
+    # the sweep keeps the order of its expanded specs: (spec, map, risk)
+    labels = [name for spec, name in base for _ in spec["map_seed"] for _ in range(n_risks)]
+    return rec.assign(variant=labels)
+
+
+def _static_label(spec: str) -> str:
+    kind, eps = parse_static(spec)
+    return f"{ {'cvar': 'CVaR', 'evar': 'EVaR', 'var': 'VaR', 'erm': 'ERM'}.get(kind, kind) }_{eps:g}"
+
+
+def _study_rows(rec: pd.DataFrame, static: pd.DataFrame) -> pd.DataFrame:
+    by_map = {k: g for k, g in static.groupby(["variant", "grid", "map_seed"], sort=False)} if len(static) else {}
     rows = []
     for (variant, grid, seed), g in rec.groupby(["variant", "grid", "map_seed"], sort=False):
         fr = dict(zip(g.risk, g.fr_nominal, strict=True))
         floor = float(g.floor.iloc[0])
         falls = _family_falls(fr, FALL_MARGIN)
-        rows.append({"variant": variant, "grid": grid, "map_seed": int(seed), **{f"fr_{k}": v for k, v in fr.items()},
-                     "floor": floor, "headroom": fr["E"] - floor, "falls_cvar": falls["CVaR"],
-                     "falls_evar": falls["EVaR"], "errors": int((g.status == "error").sum())})  # fmt: skip
+        row = {"variant": variant, "grid": grid, "map_seed": int(seed), **{f"fr_{k}": v for k, v in fr.items()},
+               "floor": floor, "headroom": fr["E"] - floor, "falls_cvar": falls["CVaR"], "falls_evar": falls["EVaR"],
+               "errors": int((g.status == "error").sum())}  # fmt: skip
+        st = by_map.get((variant, grid, seed))
+        if st is not None:
+            sfr = {_static_label(r): v for r, v in zip(st.risk, st.fr_nominal, strict=True)}
+            row.update({f"fr_static_{k}": v for k, v in sfr.items()})
+            sfalls = _family_falls({"E": fr["E"], **sfr}, FALL_MARGIN)
+            row.update(falls_static_cvar=sfalls["CVaR"], falls_static_evar=sfalls["EVaR"])
+            row["errors"] += int((st.status == "error").sum())
+        rows.append(row)
     return pd.DataFrame(rows)
 
 
 def study_summary(study: pd.DataFrame) -> pd.DataFrame:
     """Per (variant, grid): the share of maps where the failure rate falls, and the headroom's quartiles."""
     g = study.groupby(["variant", "grid"], sort=False)
-    out = pd.DataFrame({
+    cols = {
         "maps": g.size(),
         "share_falls_cvar": g.falls_cvar.mean(),
         "share_falls_evar": g.falls_evar.mean(),
         "headroom_median": g.headroom.median(),
         "headroom_q90": g.headroom.quantile(0.9),
         "headroom_max": g.headroom.max(),
-    })  # fmt: skip
-    return out.reset_index()
+    }
+    for fam in ("cvar", "evar"):  # the static measures, when the study has them
+        if f"falls_static_{fam}" in study:
+            cols[f"share_falls_static_{fam}"] = g[f"falls_static_{fam}"].mean()
+    return pd.DataFrame(cols).reset_index()
 
 
 def corridor_drift(risk, slips, *, length: int = 12) -> pd.Series:
@@ -265,11 +311,11 @@ def corridor_drift(risk, slips, *, length: int = 12) -> pd.Series:
 def stored_study() -> pd.DataFrame:
     """The full random-map study shipped with the package (``ssprisk/paper/data/random_map_study.csv``).
 
-    It is :func:`random_map_study` with its defaults: 100 layouts per size (seeds 0-99), the
-    three paper sizes, every variant of :data:`MODEL_VARIANTS`, Table 1's five measures;
-    regenerate it with ``python -m ssprisk.paper.variants --out ssprisk/paper/data/random_map_study.csv``
-    (226 s on 2 cores; resumable with ``--sweep-dir``). The values are exact
-    (no Monte Carlo), so a rerun gives the same numbers.
+    It is :func:`random_map_study` with its defaults and ``static_risks=STUDY_STATIC_RISKS``: 100
+    layouts per size (seeds 0-99), the three paper sizes, every variant of :data:`MODEL_VARIANTS`,
+    Table 1's five measures nested and four static ones; regenerate it with ``python -m
+    ssprisk.paper.variants --out ssprisk/paper/data/random_map_study.csv`` (resumable with
+    ``--sweep-dir``). The values are exact (no Monte Carlo), so a rerun gives the same numbers.
     """
     with files("ssprisk.paper").joinpath("data", "random_map_study.csv").open() as fh:
         return pd.read_csv(fh)
@@ -281,7 +327,7 @@ def _main(argv=None) -> None:  # pragma: no cover - the data file's generator
     p.add_argument("--out", required=True, help="the CSV to write")
     p.add_argument("--sweep-dir", default=None, help="a folder for the sweep's records (makes it resumable)")
     args = p.parse_args(argv)
-    study = random_map_study(args.maps, out=args.sweep_dir, progress=True)
+    study = random_map_study(args.maps, static_risks=STUDY_STATIC_RISKS, out=args.sweep_dir, progress=True)
     study.to_csv(args.out, index=False, float_format="%.17g")
 
 
