@@ -1,6 +1,8 @@
 """Static CVaR of the total cost (ssprisk.solve_static) against the nested CVaR solve of the same
 model in the same run: Table 1's grids, rover 100x100 and 300x300, and PRISM models (coin2 from
-stormpy's examples, consensus coin4 from tests/data), at tail masses 0.1 and 0.3.
+stormpy's examples, consensus coin4 from tests/data), at tail masses 0.1 and 0.3; and static
+EVaR_0.3 (certified to its default 1e-4 over beta) against nested EVaR_0.3 on the models of at
+most EVAR_MAX_STATES states.
 
 Targets (issue #28): static CVaR_0.1 of rover 100x100 in at most 10 s, and of every model here in
 at most 60 s, on the 2-core machine.
@@ -17,6 +19,7 @@ from ssprisk.rover.grid import PAPER_SIZES, RoverGrid, paper_grid
 from .common import parse, write
 
 ROOT = Path(__file__).resolve().parents[1]
+EVAR_MAX_STATES = 12_000
 
 
 def models(quick: bool):
@@ -50,19 +53,24 @@ def main():
     args = parse(__doc__)
     rows = []
     for name, ssp in models(args.quick):
-        for eps in (0.3,) if args.quick else (0.1, 0.3):
-            spec = f"cvar:{eps}"
+        specs = [f"cvar:{eps}" for eps in ((0.3,) if args.quick else (0.1, 0.3))]
+        if ssp.n_states <= EVAR_MAX_STATES:
+            specs.append("evar:0.3")
+        for spec in specs:
+            kind, eps = spec.split(":")
             t_static, st = timed(ssprisk.solve_static, ssp, spec, on_failure="return")
             t_nested, ne = timed(ssprisk.solve, ssp, spec, on_failure="return")
             rows.append({
-                "model": name, "states": ssp.n_states, "risk": f"CVaR_{eps:g}", "static_s": t_static,
-                "levels": st.stats.get("levels", 0), "level_solves": st.stats.get("level_solves", 0),
+                "model": name, "states": ssp.n_states, "risk": f"{kind.upper().replace('VAR', 'VaR')}_{eps}",
+                "static_s": t_static,
+                "levels": st.stats.get("levels", len(st.stats.get("beta_points", ()))),
+                "level_solves": st.stats.get("level_solves", 0),
                 "static_value": st.value, "static_status": st.status, "nested_s": t_nested,
                 "nested_value": ne.value_at(), "nested_status": ne.status, "ratio": t_static / t_nested,
             })  # fmt: skip
             print(rows[-1], flush=True)
     df = pd.DataFrame(rows)
-    write(df, args.out, "static", title="Static CVaR (budget DP) against the nested CVaR solve")
+    write(df, args.out, "static", title="Static CVaR (budget DP) and EVaR (ERM over beta) against the nested solve")
 
 
 if __name__ == "__main__":

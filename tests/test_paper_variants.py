@@ -3,9 +3,11 @@
 import numpy as np
 import pytest
 
+import ssprisk
 from ssprisk import CVaR, EVaR, Expectation, solve
 from ssprisk.paper.variants import (
     MODEL_VARIANTS,
+    STUDY_EVAR_TOL,
     corridor_drift,
     model_panel,
     panel_verdicts,
@@ -13,7 +15,12 @@ from ssprisk.paper.variants import (
     study_summary,
 )
 from ssprisk.rover import RoverGrid
-from ssprisk.rover.analyses import collision_floor, exact_failure_probability, worst_case_chain
+from ssprisk.rover.analyses import (
+    collision_floor,
+    exact_failure_probability,
+    static_failure_probability,
+    worst_case_chain,
+)
 from ssprisk.rover.grid import PAPER_SEEDS, PAPER_UNCERTAIN
 
 RISKS = {"E": Expectation(), "CVaR_0.7": CVaR(0.7), "CVaR_0.3": CVaR(0.3), "EVaR_0.7": EVaR(0.7), "EVaR_0.3": EVaR(0.3)}
@@ -77,6 +84,18 @@ def test_the_study_summary_and_bad_arguments():
     assert summary.headroom_max.item() == st.headroom.max()
     with pytest.raises(ValueError, match="n_maps"):
         random_map_study(0)
+
+
+def test_the_study_with_static_measures_gives_the_static_policies_exact_failure_rates():
+    st = random_map_study(2, sizes=((4, 5),), variants={"u": {"slip": 0.1}}, static_risks=("cvar:0.3", "evar:0.3"),
+                          executor="serial")  # fmt: skip
+    for row in st.itertuples():
+        g = RoverGrid(4, 5, seed=row.map_seed, n_uncertain=PAPER_UNCERTAIN[(4, 5)], slip=0.1)
+        cvar = ssprisk.solve_static(g.ssp, "cvar:0.3")
+        evar = ssprisk.solve_static(g.ssp, "evar:0.3", tol=STUDY_EVAR_TOL)
+        assert st.loc[row.Index, "fr_static_CVaR_0.3"] == static_failure_probability(g, cvar.policy)
+        assert st.loc[row.Index, "fr_static_EVaR_0.3"] == static_failure_probability(g, evar.policy)
+    assert "share_falls_static_cvar" in study_summary(st) and (st.errors == 0).all()
 
 
 def test_corridor_drift_has_its_closed_form_and_reverses_at_three_quarters_eps():

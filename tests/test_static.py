@@ -91,8 +91,8 @@ def test_the_budget_dp_is_the_best_budget_dependent_policy(kind, seed):
     ssp = integer_cost_mdp(rng, 3, 2)  # two free states: 2^(2 L) tables for L budget levels
     eps = 0.8
     sol = solve_static(ssp, f"{kind}:{eps}", on_failure="return")
-    levels = sol.stats["levels"]
-    assert levels <= 5
+    levels = int(np.floor(solve(ssp, "e").value_at() / eps)) + 1  # every threshold the proof allows
+    assert sol.stats["levels"] <= levels <= 5
     assert sol.value == pytest.approx(brute_force_static(ssp, kind, eps, levels), rel=1e-9, abs=1e-9)
 
 

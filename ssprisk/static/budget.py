@@ -68,19 +68,20 @@ class LevelTables:
     level_error: float = 0.0
 
 
-def shortfall_levels(grid: CostGrid, ssp: SSP, J_E: np.ndarray, n_levels: int) -> LevelTables:
+def shortfall_levels(grid: CostGrid, ssp: SSP, J_E: np.ndarray, n_levels: int, stop=None) -> LevelTables:
     r""":math:`W_b(s) = \min_\pi \mathbb E[(C - b)^+]` for :math:`b = 0, \dots, n_{levels} - 1`
-    (``J_E`` in grid units)."""
+    (``J_E`` in grid units), or fewer: ``stop(b, W_b(s_0))`` true ends the DP after level ``b``."""
     spent = np.where(np.isfinite(J_E), J_E, 0.0)[grid.succ]  # W_b(s') + b = J_E(s') once b < 0
-    return _levels(grid, ssp, n_levels, spent=spent, slope=-1.0, maximize=False)
+    return _levels(grid, ssp, n_levels, spent=spent, slope=-1.0, maximize=False, stop=stop)
 
 
-def reach_levels(grid: CostGrid, ssp: SSP, n_levels: int) -> LevelTables:
-    r""":math:`R_b(s) = \max_\pi P(C \le b)` for :math:`b = 0, \dots, n_{levels} - 1`."""
-    return _levels(grid, ssp, n_levels, spent=np.zeros(grid.succ.shape), slope=0.0, maximize=True)
+def reach_levels(grid: CostGrid, ssp: SSP, n_levels: int, stop=None) -> LevelTables:
+    r""":math:`R_b(s) = \max_\pi P(C \le b)` for :math:`b = 0, \dots, n_{levels} - 1`, or fewer
+    (``stop`` as for :func:`shortfall_levels`)."""
+    return _levels(grid, ssp, n_levels, spent=np.zeros(grid.succ.shape), slope=0.0, maximize=True, stop=stop)
 
 
-def _levels(grid: CostGrid, ssp: SSP, n_levels: int, *, spent, slope: float, maximize: bool) -> LevelTables:
+def _levels(grid: CostGrid, ssp: SSP, n_levels: int, *, spent, slope: float, maximize: bool, stop) -> LevelTables:
     """The level DP; an atom landing on level ``l < 0`` is worth ``spent + slope * l``."""
     S, A = ssp.n_states, ssp.n_actions
     goal_value = 1.0 if maximize else 0.0
@@ -119,6 +120,8 @@ def _levels(grid: CostGrid, ssp: SSP, n_levels: int, *, spent, slope: float, max
         act[ssp.is_goal | ~grid.finite] = 0
         values[b % ring], actions[b] = val, act
         at_start[b] = val[ssp.start]
+        if stop is not None and stop(b, at_start[b]):
+            return LevelTables(at_start[: b + 1].copy(), actions[: b + 1].copy(), certified, solves, error)
     return LevelTables(at_start, actions, certified, solves, error)
 
 

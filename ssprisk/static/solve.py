@@ -283,7 +283,7 @@ def solve_static(
     policy = StaticPolicy(tables.actions, b, sol_e.policy, grid.scale)
     dist = cost_distribution(ssp, grid, policy, tail_tol=tail_tol)
     certified = tables.certified and _expected_certified(sol_e, tol) and bound <= tol
-    stats = {"levels": n_levels, "level_solves": tables.level_solves}
+    stats = {"levels": tables.at_start.size, "level_solves": tables.level_solves}
     out = StaticSolution(value, OPTIMAL if certified else OPTIMAL_INACCURATE, bound, b / grid.scale, policy, dist,
                          spec, msg, stats)  # fmt: skip
     return _finish(out, tol, on_failure, t0)
@@ -394,7 +394,15 @@ def _distribution_if_on_grid(ssp, J_E, policy: StaticPolicy, tail_tol: float) ->
 
 
 def _cvar(grid, ssp, J_E, n_levels, eps, sol_e):
-    tables = shortfall_levels(grid, ssp, J_E * grid.scale, n_levels)
+    # f(b) = b + W_b(s0)/eps >= b: once b exceeds the least f so far, no larger b can be optimal
+    best = [np.inf]
+
+    def stop(b, w):
+        best[0] = min(best[0], b + w / eps)
+        return b + 1 > best[0]
+
+    tables = shortfall_levels(grid, ssp, J_E * grid.scale, n_levels, stop)
+    n_levels = tables.at_start.size
     objective = np.arange(n_levels) + tables.at_start / eps
     b = int(np.argmin(objective))
     value = float(objective[b]) / grid.scale
@@ -410,10 +418,18 @@ def _cvar(grid, ssp, J_E, n_levels, eps, sol_e):
 
 
 def _var(grid, ssp, n_levels, eps):
-    tables = reach_levels(grid, ssp, n_levels)
-    reach = tables.at_start
     K = grid.succ.shape[2]
     round_off = n_levels * K * np.finfo(float).eps
+    hits = []  # stop one level after the first that reaches 1 - eps (its neighbours certify it)
+
+    def stop(b, r):
+        if r >= 1.0 - eps - round_off:
+            hits.append(b)
+        return bool(hits) and b > hits[0]
+
+    tables = reach_levels(grid, ssp, n_levels, stop)
+    reach = tables.at_start
+    n_levels = reach.size
     hit = np.flatnonzero(reach >= 1.0 - eps - round_off)
     b = int(hit[0]) if hit.size else n_levels - 1
     # certified when both neighbours are clear of 1 - eps by the round-off and the levels' errors
