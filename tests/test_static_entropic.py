@@ -231,3 +231,28 @@ def test_zero_cost_steps_leave_the_certificate_void_but_the_value_right():
 def test_bad_entropic_specs_are_named(spec, match):
     with pytest.raises(ValueError, match=match):
         parse_static(spec)
+
+
+def test_erm_by_policy_iteration_agrees_with_value_iteration_written_here():
+    """An independent value iteration (scipy's logsumexp over the padded kernel, from E's values
+    upwards) converges to the same ERM on Table 1's 4x5 map."""
+    from scipy.special import logsumexp
+
+    from ssprisk.rover import paper_grid
+
+    ssp = paper_grid(4, 5).ssp
+    beta = 0.2
+    sol = solve_static(ssp, f"erm:{beta}")
+    V = solve(ssp, "e").J.copy()
+    cost = ssp.cost[:, :, None] + np.zeros(ssp.prob.shape)
+    with np.errstate(divide="ignore"):
+        logp = np.log(ssp.prob)
+    for _ in range(3000):
+        Q = logsumexp(logp + beta * (cost + V[ssp.succ]), axis=2) / beta
+        Q = np.where(ssp.available, Q, np.inf)
+        V_new = np.where(ssp.is_goal, 0.0, Q.min(axis=1))
+        if np.max(np.abs(V_new - V)) < 1e-13:
+            break
+        V = V_new
+    assert V[ssp.start] == pytest.approx(sol.value, rel=1e-10)
+    assert sol.value * (1 - sol.error_bound) <= V[ssp.start] * (1 + 1e-12)

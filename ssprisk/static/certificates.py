@@ -46,35 +46,48 @@ TIGHT = 1e-9
 _U = np.finfo(float).eps
 
 
-def _horizon(model: EntropicModel, states, gap, q, err, mu: np.ndarray):
+def _horizon(model: EntropicModel, states, gap, q, err, mu: np.ndarray, factor=None, V=None):
     r"""The tilted horizon of the policy ``mu`` (one action index per row of ``states``, closed
     under ``mu``): :math:`h = 1 + \tilde Q_\mu h`, and :math:`\eta` (with round-off) such that
-    :math:`h \ge 1 + \tilde Q_\mu h - \eta`; ``(None, inf)`` when there is no positive solution."""
+    :math:`h \ge 1 + \tilde Q_\mu h - \eta`; ``(None, inf)`` when there is no positive solution.
+    ``factor`` (a :class:`~ssprisk.static.exponential.Factor` of this policy on a closed superset
+    of ``states``, with the values ``V``) spares the factorization: :math:`\tilde Q_\mu` is the
+    evaluation's rescaled kernel at ``V``. The check of :math:`\eta` is computed either way."""
     import scipy.sparse.linalg as spla  # on first use: import ssprisk stays fast
 
     S = model.is_goal.size
-    local = np.full(S, -1)
-    local[states] = np.arange(states.size)
     rows = np.arange(states.size)
     R = 1.0 + gap[rows, mu]
     qm = q[rows, mu] * R[:, None]
     succ = model.succ[states, mu]
-    keep = (qm > 0) & ~model.is_goal[succ] & (local[succ] >= 0)
-    M = sp.csc_array((qm[keep], (np.broadcast_to(rows[:, None], succ.shape)[keep], local[succ[keep]])),
-                     shape=(states.size, states.size))  # fmt: skip
-    with np.errstate(all="ignore"):
-        hl = np.atleast_1d(spla.spsolve(sp.eye_array(states.size, format="csc") - M, np.ones(states.size)))
+    h = np.zeros(S)
+    if factor is not None and factor.covers(_as_policy(model, states, mu, factor.policy), states):
+        h[factor.states] = factor.solve(V, np.ones(factor.states.size))
+    else:
+        local = np.full(S, -1)
+        local[states] = rows
+        keep = (qm > 0) & ~model.is_goal[succ] & (local[succ] >= 0)
+        M = sp.csc_array((qm[keep], (np.broadcast_to(rows[:, None], succ.shape)[keep], local[succ[keep]])),
+                         shape=(states.size, states.size))  # fmt: skip
+        with np.errstate(all="ignore"):
+            h[states] = np.atleast_1d(spla.spsolve(sp.eye_array(states.size, format="csc") - M, np.ones(states.size)))
+    hl = h[states]
     if not (np.all(np.isfinite(hl)) and np.all(hl >= 1.0 - 1e-9)):
         return None, np.inf
-    h = np.zeros(S)
-    h[states] = hl
     E = np.sum(qm * np.where(model.is_goal[succ], 0.0, h[succ]), axis=1)
     K = q.shape[2]
     slack = (K + 4) * _U * (E + hl) + err[rows, mu] * E
     return h, float(max(0.0, np.max(E + 1.0 - hl + slack, initial=0.0)))
 
 
-def certify_upper(model: EntropicModel, V: np.ndarray, beta: float, policy: np.ndarray) -> float:
+def _as_policy(model: EntropicModel, states, mu, base: np.ndarray) -> np.ndarray:
+    # the full policy that takes mu on states and base elsewhere
+    out = base.copy()
+    out[states] = mu
+    return out
+
+
+def certify_upper(model: EntropicModel, V: np.ndarray, beta: float, policy: np.ndarray, factor=None) -> float:
     """A certified upper bound on :math:`\\mathrm{ERM}_\\beta` of ``policy`` from the start, from its
     values ``V`` (``inf``: none). See the module."""
     st = np.flatnonzero(model.reach(policy))
@@ -82,7 +95,7 @@ def certify_upper(model: EntropicModel, V: np.ndarray, beta: float, policy: np.n
         return np.inf
     gap, q, err = model.tilted(V, beta, st)
     mu = policy[st]
-    h, eta = _horizon(model, st, gap, q, err, mu)
+    h, eta = _horizon(model, st, gap, q, err, mu, factor, V)
     if h is None or not eta < 1.0:
         return np.inf
     rows = np.arange(st.size)
@@ -91,11 +104,12 @@ def certify_upper(model: EntropicModel, V: np.ndarray, beta: float, policy: np.n
     return float(V[model.start] + np.log1p(t * h[model.start]) / beta)
 
 
-def _max_horizon(model: EntropicModel, states, gap, q, err, tight, mu: np.ndarray, max_iter: int = 20):
+def _max_horizon(model: EntropicModel, states, gap, q, err, tight, mu: np.ndarray, factor=None, V=None,
+                 max_iter: int = 20):  # fmt: skip
     """Policy iteration for the largest tilted horizon over the ``tight`` pairs, from ``mu``."""
     rows = np.arange(states.size)
     for _ in range(max_iter):
-        h, eta = _horizon(model, states, gap, q, err, mu)
+        h, eta = _horizon(model, states, gap, q, err, mu, factor, V)
         if h is None:
             return None, np.inf
         with np.errstate(invalid="ignore"):  # inf * 0 off the tight pairs
@@ -115,7 +129,7 @@ def _expected_all(model: EntropicModel, q: np.ndarray, h: np.ndarray, states: np
 
 
 def certify_lower(
-    model: EntropicModel, V: np.ndarray, beta: float, policy: np.ndarray, *, single: bool = False
+    model: EntropicModel, V: np.ndarray, beta: float, policy: np.ndarray, *, single: bool = False, factor=None
 ) -> float:
     """A certified lower bound on :math:`\\mathrm{ERM}^*_\\beta(s_0)` (``single``: on ``policy``'s
     own) from values ``V``, finite on the states the bound needs (``-inf``: none). ``V = inf``
@@ -133,7 +147,7 @@ def certify_lower(
     tight = consider & np.isfinite(gap) & (gap < TIGHT)
     tight[rows, mu] = True
     for _ in range(3):
-        h, eta = _max_horizon(model, st, gap, q, err, tight, mu)
+        h, eta = _max_horizon(model, st, gap, q, err, tight, mu, factor, V)
         if h is None or not eta < 1.0:
             return -np.inf
         E = _expected_all(model, q, h, st)

@@ -115,13 +115,13 @@ def solve_erm(
     bad = ~model.allowed[st, policy[st]]
     if bad.any():  # an unusable action of the starting policy: take the best usable one
         policy[st[bad]] = np.argmin(model.q_values(V_lo, beta)[bad], axis=1)
-    V = evaluate_exponential(model, policy, beta, V_lo if V0 is None else np.where(np.isfinite(V0), V0, V_lo))
+    V, factor = evaluate_exponential(model, policy, beta, V_lo if V0 is None else np.where(np.isfinite(V0), V0, V_lo))
     sweeps, evaluations = 0, 1
     for _ in range(max_iter):
         new, changed = _improve(model, V, beta, policy)
         if changed.size == 0:
             if np.isfinite(V[model.start]):
-                return _result(model, beta, V, V_lo, policy, tol, evaluations)
+                return _result(model, beta, V, V_lo, policy, tol, evaluations, factor)
             if sweeps >= max_sweeps:
                 break
             n = min(max(8, sweeps), max_sweeps - sweeps)
@@ -135,32 +135,32 @@ def solve_erm(
             if np.array_equal(new, policy):
                 continue
         policy = new
-        V = evaluate_exponential(model, policy, beta, np.where(np.isfinite(V), V, V_lo))
+        V, factor = evaluate_exponential(model, policy, beta, np.where(np.isfinite(V), V, V_lo))
         evaluations += 1
     return _undecided(model, beta, V_lo, policy, evaluations, sweeps, decide)
 
 
-def _bracket(model, beta, V, V_lo, policy, tol, *, single: bool):
+def _bracket(model, beta, V, V_lo, policy, tol, *, single: bool, factor=None):
     r"""The certified bracket ``(lower, upper, value, status)`` at the start. For the optimum, the
     states the final policy leaves infinite must be proved infinite (else the lower bound falls
     back to :math:`J_{\mathbb E}`, below every ERM)."""
     v0 = float(V[model.start])
-    hi = certify_upper(model, V, beta, policy)
+    hi = certify_upper(model, V, beta, policy, factor)
     if single:
-        lo = certify_lower(model, V, beta, policy, single=True)
+        lo = certify_lower(model, V, beta, policy, single=True, factor=factor)
     else:
         bad = np.zeros(V.size, bool)
         bad[model.states] = ~np.isfinite(V[model.states])
         proved = infinite_certificate(model, beta, beta * V_lo) if bad.any() else bad
         L = np.where(proved, np.inf, np.where(np.isfinite(V), V, V_lo))
-        lo = certify_lower(model, L, beta, policy) if not (bad & ~proved).any() else -np.inf
+        lo = certify_lower(model, L, beta, policy, factor=factor) if not (bad & ~proved).any() else -np.inf
         lo = max(lo, float(model.J_E[model.start]) * (1 - 1e-12))
     err = max(hi - v0, v0 - lo) / max(v0, 1e-300)
     return lo, hi, v0, OPTIMAL if err <= tol else OPTIMAL_INACCURATE
 
 
-def _result(model, beta, V, V_lo, policy, tol, evaluations) -> ERMResult:
-    lo, hi, v0, status = _bracket(model, beta, V, V_lo, policy, tol, single=False)
+def _result(model, beta, V, V_lo, policy, tol, evaluations, factor) -> ERMResult:
+    lo, hi, v0, status = _bracket(model, beta, V, V_lo, policy, tol, single=False, factor=factor)
     msg = f"ERM_{beta:g}: certified in [{lo:.17g}, {hi:.17g}] after {evaluations} policy evaluations"
     if status != OPTIMAL:
         msg += (
@@ -194,7 +194,7 @@ def evaluate_erm(model: EntropicModel, policy: np.ndarray, beta: float, *, tol: 
     certified (the certificates of :mod:`ssprisk.static.certificates` for the single policy)."""
     policy = np.asarray(policy, dtype=np.int64)
     V0 = np.where(model.is_goal, 0.0, np.where(np.isfinite(model.J_E), model.J_E, 0.0))
-    V = evaluate_exponential(model, policy, beta, V0)
+    V, factor = evaluate_exponential(model, policy, beta, V0)
     if not np.isfinite(V[model.start]):
         proved = infinite_certificate(model, beta, beta * V0, policy=policy)
         if proved[model.start]:
@@ -202,7 +202,7 @@ def evaluate_erm(model: EntropicModel, policy: np.ndarray, beta: float, *, tol: 
                              f"ERM_{beta:g} of the policy is infinite (certified)", 1)  # fmt: skip
         return ERMResult(beta, np.inf, -np.inf, np.inf, np.full(V0.size, np.nan), policy, MAX_ITER,
                          f"ERM_{beta:g} of the policy: its system has no positive solution, undecided", 1)  # fmt: skip
-    lo, hi, v0, status = _bracket(model, beta, V, V0, policy, tol, single=True)
+    lo, hi, v0, status = _bracket(model, beta, V, V0, policy, tol, single=True, factor=factor)
     msg = f"ERM_{beta:g} of the policy: certified in [{lo:.17g}, {hi:.17g}]"
     return ERMResult(beta, v0, lo, hi, V, policy, status, msg, 1)
 

@@ -25,7 +25,7 @@ import scipy.sparse as sp
 
 from ssprisk.model.mdp import SSP
 
-__all__ = ["EntropicModel", "evaluate_exponential"]
+__all__ = ["EntropicModel", "Factor", "evaluate_exponential"]
 
 
 @dataclass(frozen=True)
@@ -105,15 +105,18 @@ class EntropicModel:
         return np.where(self.allowed[states], g, np.inf).min(axis=1)
 
     def reach(self, policy: np.ndarray) -> np.ndarray:
-        """The non-goal states the start visits under ``policy`` (bool, shape (S,))."""
-        seen = np.zeros(self.is_goal.size, bool)
-        seen[self.start] = True
-        frontier = np.array([self.start])
-        while frontier.size:
-            nxt = self.succ[frontier, policy[frontier]][self.live[frontier, policy[frontier]]]
-            nxt = np.unique(nxt[~seen[nxt] & ~self.is_goal[nxt]])
-            seen[nxt] = True
-            frontier = nxt
+        """The non-goal states the start visits under ``policy`` (bool, shape (S,)), by one
+        breadth-first search of the policy's graph on X."""
+        import scipy.sparse.csgraph as csgraph  # on first use: import ssprisk stays fast
+
+        S = self.is_goal.size
+        st = self.states
+        succ, live = self.succ[st, policy[st]], self.live[st, policy[st]]
+        rows = np.broadcast_to(st[:, None], succ.shape)
+        graph = sp.csr_array((np.ones(int(live.sum())), (rows[live], succ[live])), shape=(S, S))
+        order = csgraph.breadth_first_order(graph, self.start, directed=True, return_predecessors=False)
+        seen = np.zeros(S, bool)
+        seen[order] = True
         return seen & ~self.is_goal
 
     def tilted(self, V: np.ndarray, beta: float, states: np.ndarray):
@@ -152,33 +155,81 @@ class EntropicModel:
         return out & within | seeds & within
 
 
-def _solve_scaled(model: EntropicModel, policy: np.ndarray, beta: float, V_ref: np.ndarray, st: np.ndarray):
-    r""":math:`\delta` of :math:`U = e^{\beta V_\text{ref}}(1 + \delta)` on the states ``st``
-    (closed under ``policy``): :math:`(I - \tilde M)\delta = \sum_k p_k (e^{x_k} - 1)` with
-    :math:`\tilde M` the kernel rescaled by :math:`e^{\beta V_\text{ref}}` and :math:`x_k =
-    \beta(c_k + V_\text{ref}(s'_k) - V_\text{ref}(s))`: the right side, the reference's residual,
-    is computed with ``expm1``, so :math:`\delta` is accurate relative to its own size."""
-    import scipy.sparse.linalg as spla  # on first use: import ssprisk stays fast
+@dataclass(frozen=True)
+class Factor:
+    r"""The sparse LU of :math:`I - 	ilde M` for one policy on ``states``, rescaled at the values
+    ``ref`` (on ``states``). By similarity it solves the system rescaled at any other values:
+    :math:`	ilde M(V) = E^{-1} 	ilde M(	ext{ref}) E` with :math:`E = e^{eta(V - 	ext{ref})}`,
+    so one factorization serves a policy's refinements and the tilted horizons of its
+    certificates (:mod:`ssprisk.static.certificates`)."""
 
-    local = np.full(model.is_goal.size, -1)
-    local[st] = np.arange(st.size)
+    policy: np.ndarray
+    states: np.ndarray
+    ref: np.ndarray
+    beta: float
+    lu: object
+
+    def covers(self, policy: np.ndarray, states: np.ndarray) -> bool:
+        """Whether ``states`` lie in the factor's and ``policy`` acts there as the factor's does."""
+        inside = np.isin(states, self.states)
+        return bool(inside.all()) and np.array_equal(self.policy[self.states], policy[self.states])
+
+    def solve(self, V: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+        r""":math:`x` on ``states`` with :math:`(I - \tilde M(V))\, x = \text{rhs}`."""
+        E = np.exp(self.beta * (V[self.states] - self.ref))
+        with np.errstate(all="ignore"):
+            return self.lu.solve(E * rhs) / E
+
+
+def _system(
+    model: EntropicModel, policy: np.ndarray, beta: float, V_ref: np.ndarray, st: np.ndarray, *, rhs_only=False
+):
+    r"""The system for :math:`\delta` of :math:`U = e^{eta V_	ext{ref}}(1 + \delta)` on the states
+    ``st`` (closed under ``policy``): :math:`(I - 	ilde M)\delta = \sum_k p_k (e^{x_k} - 1)`, with
+    :math:`	ilde M` the kernel rescaled by :math:`e^{eta V_	ext{ref}}` and :math:`x_k =
+    eta(c_k + V_	ext{ref}(s'_k) - V_	ext{ref}(s))`. The right side, the reference's residual, is
+    computed with ``expm1``, so :math:`\delta` is accurate relative to its own size. Returns
+    ``(I - M~, rhs)`` (``rhs_only``: ``(None, rhs)``), or None when the rescaled kernel overflows."""
     a = policy[st]
     succ, live, p = model.succ[st, a], model.live[st, a], model.p[st, a]
     to_goal = model.is_goal[succ]
     x = beta * (model.cost[st, a] + np.where(to_goal, 0.0, V_ref[succ]) - V_ref[st, None])
     with np.errstate(over="ignore"):
-        w = np.where(live, p * np.exp(x), 0.0)
         rhs = np.sum(np.where(live, p * np.expm1(x), 0.0), axis=1)
-    if not (np.all(np.isfinite(w)) and np.all(np.isfinite(rhs))):
+        w = None if rhs_only else np.where(live, p * np.exp(x), 0.0)
+    if not np.all(np.isfinite(rhs)) or (w is not None and not np.all(np.isfinite(w))):
         return None
+    if rhs_only:
+        return None, rhs
+    local = np.full(model.is_goal.size, -1)
+    local[st] = np.arange(st.size)
     keep = live & ~to_goal
     rows = np.broadcast_to(np.arange(st.size)[:, None], succ.shape)
     M = sp.csc_array((w[keep], (rows[keep], local[succ[keep]])), shape=(st.size, st.size))
-    with warnings.catch_warnings():  # a singular system (a closed class without the goal) is an answer
+    return sp.eye_array(st.size, format="csc") - M, rhs
+
+
+def _solve_scaled(model: EntropicModel, policy: np.ndarray, beta: float, V_ref: np.ndarray, st: np.ndarray, factor):
+    """``(delta, factor)``: one rescaled solve (:func:`_system`), reusing ``factor`` when it is this
+    policy's on these states; ``(None, None)`` on overflow. A singular system (a closed class
+    without the goal) gives non-finite entries, which :func:`evaluate_exponential` marks bad."""
+    import scipy.sparse.linalg as spla  # on first use: import ssprisk stays fast
+
+    if factor is not None and factor.states.size == st.size and factor.covers(policy, st):
+        sysm = _system(model, policy, beta, V_ref, st, rhs_only=True)
+        return (None, None) if sysm is None else (factor.solve(V_ref, sysm[1]), factor)
+    sysm = _system(model, policy, beta, V_ref, st)
+    if sysm is None:
+        return None, None
+    A, rhs = sysm
+    with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         with np.errstate(all="ignore"):
-            delta = np.atleast_1d(spla.spsolve(sp.eye_array(st.size, format="csc") - M, rhs))
-    return delta
+            try:
+                lu = spla.splu(A)
+            except RuntimeError:  # exactly singular: the plain solve says where (inf, nan)
+                return np.atleast_1d(spla.spsolve(A, rhs)), None
+            return lu.solve(rhs), Factor(policy.copy(), st.copy(), V_ref[st].copy(), float(beta), lu)
 
 
 def _policy_sweeps(model: EntropicModel, policy, beta: float, V: np.ndarray, st: np.ndarray, n: int) -> np.ndarray:
@@ -190,8 +241,9 @@ def _policy_sweeps(model: EntropicModel, policy, beta: float, V: np.ndarray, st:
     return V
 
 
-def evaluate_exponential(model: EntropicModel, policy: np.ndarray, beta: float, V_ref: np.ndarray) -> np.ndarray:
-    r""":math:`V^\pi` on X (``inf`` where the policy's :math:`E[e^{\beta C}]` is infinite).
+def evaluate_exponential(model: EntropicModel, policy: np.ndarray, beta: float, V_ref: np.ndarray):
+    r"""``(V, factor)``: :math:`V^\pi` on X (``inf`` where the policy's :math:`E[e^{\beta C}]` is
+    infinite) and the :class:`Factor` of its last solve (None when there was none).
 
     One solve on all of X; a state is *bad* when its solution is not positive and finite or it
     cannot reach the goal, and so is every state the policy leads to a bad one. (A positive
@@ -205,16 +257,16 @@ def evaluate_exponential(model: EntropicModel, policy: np.ndarray, beta: float, 
     st = model.states
     V = np.where(np.isfinite(V_ref), V_ref, np.where(np.isfinite(model.J_E), model.J_E, 0.0))
     V = np.where(model.is_goal, 0.0, V)
-    first = True
+    first, factor = True, None
     for _ in range(4):
-        delta = _solve_scaled(model, policy, beta, V, st)
+        delta, factor = _solve_scaled(model, policy, beta, V, st, factor)
         for _ in range(8):
             if delta is not None and not np.any(np.isinf(delta)):
                 break
             V = _policy_sweeps(model, policy, beta, V, st, 16)
-            delta = _solve_scaled(model, policy, beta, V, st)
+            delta, factor = _solve_scaled(model, policy, beta, V, st, None)
         if delta is None:
-            return np.full(V.size, np.inf)
+            return np.full(V.size, np.inf), None
         fine = np.zeros(V.size, bool)
         fine[st] = np.isfinite(delta) & (delta > -1.0)
         if first or not fine[st].all():
@@ -229,4 +281,4 @@ def evaluate_exponential(model: EntropicModel, policy: np.ndarray, beta: float, 
         st = np.flatnonzero(good)
         if settled or st.size == 0:
             break
-    return V
+    return V, factor
