@@ -106,3 +106,13 @@ def test_static_vs_nested_draws_both_objectives_from_es_point_and_the_floor():
         for obj, fr in (("nested", 0.6), ("static", 0.5)):
             assert list(lines[obj].get_ydata()) == [0.4, fr, fr, fr, fr]  # from E's point, one per measure
         assert list(lines["collision floor"].get_ydata()) == [0.3, 0.3]
+
+
+def test_static_policies_draw_four_maps_with_their_values_and_one_cell_legend():
+    fig = figures.fig_static_policies(4, 5)
+    titles = [ax.get_title() for ax in fig.axes]
+    assert len(titles) == 4 and titles[0].startswith("E:") and "(full budget)" in titles[2]
+    assert titles[3].startswith("static EVaR_0.3")
+    assert {"obstacle", "start", "goal"} <= set(legend_labels(fig))
+    for ax in fig.axes:  # one arrow per non-goal cell of the 4x5 map
+        assert sum(len(c.get_offsets()) for c in ax.collections if hasattr(c, "U")) == 19

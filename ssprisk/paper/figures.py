@@ -20,13 +20,14 @@ from matplotlib.patches import Patch
 from ssprisk.api import solve
 from ssprisk.model.examples import one_state_example, random_ssp
 from ssprisk.paper.reproduction import PAPER_RISKS, QUICK_SLIPS, SLIPS, sensitivity, table1
-from ssprisk.paper.static_compare import TABLE1_MODEL, static_panel
+from ssprisk.paper.static_compare import EVAR_TOL, TABLE1_MODEL, static_panel
 from ssprisk.paper.variants import model_panel, stored_study
 from ssprisk.risk import CVaR, EVaR, Expectation
 from ssprisk.rover.grid import RoverGrid, paper_grid
 from ssprisk.runtime.outputs import atomic_path
 from ssprisk.solvers.bounds import robust_certificate
 from ssprisk.solvers.methods import newton, policy_iteration, value_iteration
+from ssprisk.static import solve_static
 from ssprisk.wellposed.certificate import proposition2_bound
 
 __all__ = [
@@ -390,6 +391,32 @@ def fig_model_panel(panel):
     handles, labels = axes[0, 0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="center right", fontsize=7, frameon=False)
     fig.tight_layout(rect=(0, 0, 1 - 2.0 / fig.get_figwidth(), 1))
+    return fig
+
+
+def fig_static_policies(M: int = 10, N: int = 10, *, eps: float = 0.3, slip: float = 0.1):
+    """Table 1's map with the optimal policies of E, nested CVaR, static CVaR and static EVaR.
+
+    Static CVaR's policy depends on the cost paid so far; its panel shows the action at each
+    cell with nothing paid yet (the full budget b*). Static EVaR's policy is stationary.
+    """
+    grid = paper_grid(M, N, slip=slip)
+    e = solve(grid.ssp, "e", on_failure="return")
+    nested = solve(grid.ssp, f"cvar:{eps}", on_failure="return")
+    scvar = solve_static(grid.ssp, f"cvar:{eps}", on_failure="return")
+    sevar = solve_static(grid.ssp, f"evar:{eps}", tol=EVAR_TOL, on_failure="return")
+    panels = [
+        (e.policy, f"E: {e.value_at():.4g}"),
+        (nested.policy, f"nested CVaR_{eps:g}: {nested.value_at():.4g}"),
+        (scvar.policy.actions_at(0), f"static CVaR_{eps:g}: {scvar.value:.4g} (full budget)"),
+        (sevar.policy.fallback, f"static EVaR_{eps:g}: {sevar.value:.4g}"),
+    ]
+    fig, axes = plt.subplots(1, 4, figsize=(4 * (0.3 * N + 0.3), 0.3 * M + 1.3), squeeze=False)
+    for ax, (pol, title) in zip(axes[0], panels, strict=True):
+        plot_policy(grid, pol, ax=ax, title=title, legend=False)
+    fig.suptitle(f"{M}x{N} rover grid, slip {slip:g}: nested and static optimal policies", fontsize=10)
+    fig.legend(handles=cell_legend_handles(), loc="lower center", ncol=5, fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.35 / fig.get_figheight(), 1, 1))
     return fig
 
 

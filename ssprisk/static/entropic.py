@@ -100,7 +100,8 @@ def solve_erm(
     r""":math:`\min_\pi \mathrm{ERM}_\beta(C^\pi)` from the start, by policy iteration from
     ``policy0`` with the certificates of the module.
 
-    Howard's policy iteration on X with infinite values allowed (:func:`_evaluate`): a state
+    Howard's policy iteration on X with infinite values allowed
+    (:func:`~ssprisk.static.exponential.evaluate_exponential`): a state
     whose policy value is infinite switches to any action whose successors all have finite
     values. When the start stays infinite with no such switch left, the lower bounds (:func:`_sweep`
     from :math:`J_{\mathbb E}`) are raised and their greedy policy is the next start (it becomes
@@ -178,7 +179,8 @@ def _infinite(model, beta, proved, policy, evaluations) -> ERMResult:
 
 
 def _undecided(model, beta, V_lo, policy, evaluations, sweeps, decide) -> ERMResult:
-    lo = float(V_lo[model.start])
+    # each computed sweep is the exact one to a few ulps, and D is nonexpansive: the errors add up
+    lo = float(V_lo[model.start]) * (1.0 - 8.0 * (sweeps + 1) * np.finfo(float).eps)
     if decide:
         proved = infinite_certificate(model, beta, beta * V_lo)
         if proved[model.start]:
