@@ -84,7 +84,7 @@ def cost_grid(ssp: SSP, J_E: np.ndarray, cost_scale: float = 1.0, rounding: str 
             f"static risk needs step costs on a common grid: cost_scale={cost_scale:g} times the cost "
             f"{step[s, a, k]:.17g} of state {s}, action {a} (to state {int(succ[s, a, k])}) is not an integer; "
             "pass cost_scale= such that every cost times it is an integer (for example 10 for costs in tenths), "
-            "or cost_scale=None for a certified bracket between costs rounded down and up"
+            "or, for solve_static, cost_scale=None: a certified bracket between the costs rounded down and up"
         )
     finite = np.isfinite(J_E)
     allowed = usable(ssp, J_E)

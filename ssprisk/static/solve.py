@@ -132,8 +132,8 @@ class StaticSolution:
     policy : StaticPolicy
         An optimal policy, acting on (state, accumulated cost); stationary for E, ERM and EVaR.
     distribution : CostDistribution or None
-        The exact distribution of :math:`C` under ``policy`` (``None`` for ERM and EVaR of costs
-        off the ``cost_scale`` grid).
+        The exact distribution of :math:`C` under ``policy`` (``None`` for costs off the
+        ``cost_scale`` grid).
     risk : str
         The normalized spec, e.g. ``"cvar:0.1"``.
     message : str
@@ -141,7 +141,8 @@ class StaticSolution:
         ``levels`` (budget levels), ``level_solves`` (levels with free steps, one SSP each);
         ``evaluations`` (ERM policy evaluations), ``beta_points`` (EVaR: every beta solved with
         its ERM bracket), ``critical_beta`` (an ill-posed ERM: certified finite and infinite
-        betas around the critical one); ``wall_time``.
+        betas around the critical one), ``bracket`` and ``cost_scales`` (VaR, CVaR of costs off
+        any grid: the certified bracket and the grids tried); ``wall_time``.
     """
 
     value: float
