@@ -315,8 +315,8 @@ def stored_study() -> pd.DataFrame:
     layouts per size (seeds 0-99), the three paper sizes, every variant of :data:`MODEL_VARIANTS`,
     Table 1's five measures nested and four static ones; regenerate it with ``python -m
     ssprisk.paper.variants --out ssprisk/paper/data/random_map_study.csv`` (resumable with
-    ``--sweep-dir``; 2026-12-21: 14 min for the nested part, 21 min for the static one, on 2
-    cores). The values are exact (no Monte Carlo), so a rerun gives the same numbers (the
+    ``--sweep-dir``; 2026-12-21: about 35 minutes on 2 cores shared with other work, 21 of them
+    for the static EVaR tasks). The values are exact (no Monte Carlo), so a rerun gives the same numbers (the
     collision floors to about 5e-12).
     """
     with files("ssprisk.paper").joinpath("data", "random_map_study.csv").open() as fh:
