@@ -86,23 +86,35 @@ def _levels(grid: CostGrid, ssp: SSP, n_levels: int, *, spent, slope: float, max
     S, A = ssp.n_states, ssp.n_actions
     goal_value = 1.0 if maximize else 0.0
     ring = int(grid.steps.max()) + 1  # a level needs the levels up to max step cost below it
-    values = np.empty((ring, S))
+    # the ring of levels' values, and two constant cells that the gathers of goal and free atoms read
+    buffer = np.empty(ring * S + 2)
+    buffer[-2:] = goal_value, 0.0
+    values = buffer[: ring * S].reshape(ring, S)
     at_start = np.empty(n_levels)
     actions = np.zeros((n_levels, S), dtype=np.int8 if A <= 127 else np.int16)
     live = grid.prob > 0
     into_goal = ssp.is_goal[grid.succ]
     moving = live & ~((grid.steps == 0) & ~into_goal)  # atoms that leave the level (or end)
     weight = np.where(moving, grid.prob, 0.0)
-    flat_values = values.reshape(-1)
+    flat_values = buffer
     worst = -np.inf if maximize else np.inf
     certified, solves, error = True, 0, 0.0
+    top = int(grid.steps.max())
+    gather = {}  # from level `top` on no atom lands below 0: the gather indices repeat with period `ring`
     for b in range(n_levels):
-        target = b - grid.steps  # the level each atom lands on, (S, A, K)
-        low = target < 0
-        # (a free atom's gathered value is unused; so is the goal's, whose row may be unset yet)
-        up = flat_values[np.where(low | ~moving, 0, target % ring) * S + grid.succ]
-        known = np.where(low, spent + slope * target, np.where(into_goal, goal_value, up))
-        known = np.where(moving, known, 0.0)  # free and null atoms: weight 0, and no NaN from unset rows
+        if b < top:
+            target = b - grid.steps  # the level each atom lands on, (S, A, K)
+            low = target < 0
+            # (a free atom's gathered value is unused; so is the goal's, whose row may be unset yet)
+            up = flat_values[np.where(low | ~moving, 0, target % ring) * S + grid.succ]
+            known = np.where(low, spent + slope * target, np.where(into_goal, goal_value, up))
+            known = np.where(moving, known, 0.0)  # free and null atoms: weight 0, and no NaN from unset rows
+        else:  # one gather: goal atoms read the goal's value, free and null atoms a 0
+            r = b % ring
+            if r not in gather:
+                at = ((b - grid.steps) % ring) * S + grid.succ
+                gather[r] = np.where(~moving, ring * S + 1, np.where(into_goal, ring * S, at))
+            known = flat_values[gather[r]]
         exit_part = (weight * known).sum(axis=2)  # (S, A)
         if grid.free:
             # the level's own SSP: its policy, not an argmin of Q, which could pick a free cycle on a tie

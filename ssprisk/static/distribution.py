@@ -165,20 +165,21 @@ def cost_distribution(
     pending[0, ssp.start] = 1.0
     blocked = np.zeros(S, bool) if fail_states is None else np.asarray(fail_states, bool) & ~ssp.is_goal
     support, probs, failure = [], [], 0.0
+    rows_of = _Rows(grid)
     g = 0
     while g < max_levels:
         x = pending[g % ring].copy()
         pending[g % ring] = 0.0
         if x.any():
             acts = policy.actions_at(g)
-            y = _through_free_steps(ssp, grid, acts, x, ssp.is_goal | blocked)
+            y = _through_free_steps(ssp, grid, acts, x, ssp.is_goal | blocked, rows_of)
             failure += float(y[blocked].sum())
             done = float(y[ssp.is_goal].sum())
             if done > 0:
                 support.append(g)
                 probs.append(done)
             y[ssp.is_goal | blocked] = 0.0
-            failure += _move_on(grid, acts, y, g, pending, ring, fail_atoms)
+            failure += _move_on(rows_of, acts, y, g, pending, ring, fail_atoms)
         g += 1
         if pending.sum() < tail_tol:
             break
@@ -186,16 +187,44 @@ def cost_distribution(
                             (g - 1) / grid.scale, failure)  # fmt: skip
 
 
-def _rows(grid: CostGrid, acts: np.ndarray, states: np.ndarray):
+class _Rows:
+    """The policy's kernel rows at given states. Consecutive levels' actions differ at few states
+    (beyond the budget table not at all), so the whole-policy gather is kept and updated where
+    the actions change."""
+
+    def __init__(self, grid: CostGrid):
+        self.grid, self.acts, self.rows, self.bad = grid, None, None, None
+
+    def __call__(self, acts: np.ndarray, states: np.ndarray):
+        g = self.grid
+        if self.acts is None:
+            every = np.arange(acts.size)
+            self.acts = acts.copy()
+            self.rows = [g.succ[every, acts], g.prob[every, acts], g.steps[every, acts]]
+            self.bad = ~g.allowed[every, acts]
+        elif acts is not self.acts:
+            d = np.flatnonzero(acts != self.acts)
+            if d.size:
+                a = acts[d]
+                for table, full in zip(self.rows, (g.succ, g.prob, g.steps), strict=True):
+                    table[d] = full[d, a]
+                self.bad[d] = ~g.allowed[d, a]
+                self.acts[d] = a
+        if self.bad[states].any():
+            _check_rows(g, acts, states)
+        succ, prob, steps = self.rows
+        return succ[states], prob[states], steps[states]
+
+
+def _check_rows(grid: CostGrid, acts: np.ndarray, states: np.ndarray) -> None:
     a = acts[states]
     if not np.all(grid.allowed[states, a]):
         s = int(states[~grid.allowed[states, a]][0])
         raise ValueError(f"the policy takes action {int(acts[s])} at state {s}, which is unavailable or can "
                          "lead to a state from which the goal cannot be reached")  # fmt: skip
-    return grid.succ[states, a], grid.prob[states, a], grid.steps[states, a]
 
 
-def _through_free_steps(ssp: SSP, grid: CostGrid, acts: np.ndarray, x: np.ndarray, absorbing) -> np.ndarray:
+def _through_free_steps(ssp: SSP, grid: CostGrid, acts: np.ndarray, x: np.ndarray, absorbing, rows_of) -> np.ndarray:
     r"""The mass that passes through each state on this level, :math:`(I - P_0^\top) y = x` (on
     an ``absorbing`` state, the goal or a failure: the mass that ends there at this cost)."""
     import scipy.sparse.linalg as spla  # on first use: import ssprisk stays fast
@@ -204,13 +233,13 @@ def _through_free_steps(ssp: SSP, grid: CostGrid, acts: np.ndarray, x: np.ndarra
         states = np.flatnonzero((x > 0) & ~absorbing)
         if not states.size:
             return x
-        succ, prob, steps = _rows(grid, acts, states)
+        succ, prob, steps = rows_of(acts, states)
         free = (steps == 0) & (prob > 0)
         y = x.copy()
         np.add.at(y, succ[free], (x[states, None] * prob)[free])
         return y
     src = np.flatnonzero(~absorbing & grid.finite)
-    succ, prob, steps = _rows(grid, acts, src)
+    succ, prob, steps = rows_of(acts, src)
     free = (steps == 0) & (prob > 0)
     if not free.any():
         return x
@@ -225,12 +254,12 @@ def _through_free_steps(ssp: SSP, grid: CostGrid, acts: np.ndarray, x: np.ndarra
     return np.maximum(y, 0.0)
 
 
-def _move_on(grid: CostGrid, acts, y: np.ndarray, g: int, pending: np.ndarray, ring: int, fail_atoms) -> float:
+def _move_on(rows_of, acts, y: np.ndarray, g: int, pending: np.ndarray, ring: int, fail_atoms) -> float:
     """Move the mass of the paying outcomes to their levels; returns the mass of failing outcomes."""
     states = np.flatnonzero(y > 0)
     if not states.size:
         return 0.0
-    succ, prob, steps = _rows(grid, acts, states)
+    succ, prob, steps = rows_of(acts, states)
     flow = y[states, None] * prob
     failed = 0.0
     if fail_atoms is not None:
