@@ -56,6 +56,7 @@ FIGURE_NAMES = (
     "slip_sensitivity",
     "model_panel",
     "headroom",
+    "static_vs_nested",
 )
 # colours of: free, obstacle, uncertain obstacle, start, goal
 _CMAP = ListedColormap(["#ffffff", "#4a74c9", "#9ab7ee", "#b9e4b0", "#f5d34b"])
