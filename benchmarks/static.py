@@ -54,7 +54,7 @@ def main():
     rows = []
     for name, ssp in models(args.quick):
         specs = [f"cvar:{eps}" for eps in ((0.3,) if args.quick else (0.1, 0.3))]
-        if ssp.n_states <= EVAR_MAX_STATES:
+        if ssp.n_states <= EVAR_MAX_STATES and not (args.quick and name.startswith("coin")):
             specs.append("evar:0.3")
         for spec in specs:
             kind, eps = spec.split(":")

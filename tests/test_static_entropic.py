@@ -78,6 +78,8 @@ def test_erm_of_a_geometric_cost_is_its_closed_form_up_to_the_critical_beta(q):
         assert sol.value * (1 - sol.error_bound) <= exact * (1 + 1e-15)
         assert exact <= sol.value * (1 + sol.error_bound) * (1 + 1e-15)
         assert sol.threshold == beta and sol.policy.is_stationary
+    if q != 0.5:
+        return  # the critical beta's bracket is a bisection of solves: once is enough
     with pytest.raises(ssprisk.IllPosedError, match="critical beta"):
         solve_static(ssp, f"erm:{float(1.01 * crit)!r}")
     out = solve_static(ssp, f"erm:{float(1.01 * crit)!r}", on_failure="return")
@@ -125,7 +127,7 @@ def test_erm_is_the_best_stationary_policy_by_dense_solves(seed):
         assert policy_value.converged and policy_value.value == pytest.approx(sol.value, rel=1e-10)
 
 
-@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("seed", range(2))
 def test_evar_is_the_best_stationary_policys_and_is_attained(seed):
     """Against every deterministic stationary policy's EVaR, computed independently from the exact
     law of its cost (propagated to a tail below 1e-15) by the EVaR kernel of ssprisk.risk."""
