@@ -1,8 +1,8 @@
 """Static CVaR of the total cost (ssprisk.solve_static) against the nested CVaR solve of the same
-model in the same run: Table 1's grids, rover 100x100 and 300x300, and PRISM models (coin2 from
-stormpy's examples, consensus coin4 from tests/data), at tail masses 0.1 and 0.3; and static
-EVaR_0.3 (certified to its default 1e-4 over beta) against nested EVaR_0.3 on the models of at
-most EVAR_MAX_STATES states.
+model in the same run: Table 1's grids, rover 100x100 and 300x300, and PRISM models (coin2 and
+firewire, delay=3, from stormpy's examples; consensus coin4 from tests/data), at tail masses 0.1
+and 0.3; and static EVaR_0.3 (certified to its default 1e-4 over beta) against nested EVaR_0.3 on
+the models of at most EVAR_MAX_STATES states.
 
 Targets (issue #28): static CVaR_0.1 of rover 100x100 in at most 10 s, and of every model here in
 at most 60 s, on the 2-core machine.
@@ -33,6 +33,10 @@ def models(quick: bool):
         yield "coin2 K=2", ssprisk.from_prism(files.prism_mdp_coin_2_2, reward="steps", target="finished")
     if quick:
         return
+    if files is not None:  # Storm's firewire example: 4,093 states, with zero-reward steps on every level
+        firewire = ssprisk.from_prism(files.prism_mdp_firewire, constants="delay=3,fast=0.5", reward="time",
+                                      target="elected")  # fmt: skip
+        yield "firewire delay=3", firewire
     yield (
         "consensus coin4 K=2",
         ssprisk.from_prism(
