@@ -100,7 +100,7 @@ def certify_upper(model: EntropicModel, V: np.ndarray, beta: float, policy: np.n
         return np.inf
     rows = np.arange(st.size)
     e = float(np.max(np.maximum(gap[rows, mu], 0.0) + err[rows, mu] * (1.0 + gap[rows, mu]), initial=0.0))
-    t = e / (1.0 - eta)
+    t = 1.01 * e / (1.0 - eta)  # 1% above the least: a margin over the round-off of e and eta
     return float(V[model.start] + np.log1p(t * h[model.start]) / beta)
 
 
@@ -151,8 +151,8 @@ def certify_lower(
         if h is None or not eta < 1.0:
             return -np.inf
         E = _expected_all(model, q, h, st)
-        t = float(np.max(np.where(tight, np.maximum(-low, 0.0), 0.0)) / (1.0 - eta))
-        # every action: R (1 - t E) >= 1 - t h(s), with R pessimistic; the infinite ones hold when t E < 1
+        # 1% above the least t the tight pairs allow, so that the check below holds beyond round-off
+        t = 1.01 * float(np.max(np.where(tight, np.maximum(-low, 0.0), 0.0)) / (1.0 - eta))
         # every action: R (1 - t E) >= 1 - t h(s), R pessimistic (an infinite successor: L = inf there)
         with np.errstate(invalid="ignore", over="ignore"):
             ok = ~consider | ~np.isfinite(gap) | (low - t * (1.0 + low) * E + t * h[st][:, None] >= 0)
