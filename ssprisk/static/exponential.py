@@ -24,6 +24,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ssprisk.model.mdp import SSP
+from ssprisk.static.grid import step_costs
 
 __all__ = ["EntropicModel", "Factor", "evaluate_exponential"]
 
@@ -49,8 +50,7 @@ class EntropicModel:
     def build(cls, ssp: SSP, J_E: np.ndarray, allowed: np.ndarray) -> EntropicModel:
         succ, prob = ssp.succ, ssp.prob
         live = prob > 0
-        cost = ssp.cost[:, :, None] + (0.0 if ssp.outcome_cost is None else ssp.outcome_cost)
-        cost = np.where(live, cost, 0.0)
+        cost = np.where(live, step_costs(ssp), 0.0)
         allowed = allowed & ~ssp.is_goal[:, None]
         seen = np.zeros(ssp.n_states, bool)
         seen[ssp.start] = True

@@ -16,7 +16,16 @@ import numpy as np
 
 from ssprisk.model.mdp import SSP
 
-__all__ = ["CostGrid", "cost_grid", "usable", "on_grid", "rounded_ssp", "budget_bytes", "MAX_BUDGET_BYTES"]
+__all__ = [
+    "CostGrid",
+    "cost_grid",
+    "step_costs",
+    "usable",
+    "on_grid",
+    "rounded_ssp",
+    "budget_bytes",
+    "MAX_BUDGET_BYTES",
+]
 
 #: The default cap on the memory of the budget tables (values and policies of every level).
 MAX_BUDGET_BYTES = 4 * 2**30
@@ -53,6 +62,25 @@ class CostGrid:
     free: bool
 
 
+def step_costs(ssp: SSP) -> np.ndarray:
+    """The cost of every atom, action cost plus outcome cost, shape (S, A, K) (a broadcast view
+    without outcome costs)."""
+    step = ssp.cost[:, :, None] + (0.0 if ssp.outcome_cost is None else ssp.outcome_cost)
+    return np.broadcast_to(step, ssp.prob.shape)
+
+
+def _scaled_units(ssp: SSP, cost_scale: float, rounding: str):
+    """``(scaled, units, live)``: the atoms' costs times ``cost_scale`` (0 on null atoms), their grid
+    units (``rint``, or rounded ``"down"``/``"up"``; products within 1e-12 of an integer count as
+    on it), and the live atoms."""
+    live = ssp.prob > 0
+    scaled = np.where(live, step_costs(ssp) * cost_scale, 0.0)
+    if rounding == "exact":
+        return scaled, np.rint(scaled), live
+    slack = 1e-12 * np.maximum(1.0, np.abs(scaled))
+    return scaled, (np.floor(scaled + slack) if rounding == "down" else np.ceil(scaled - slack)), live
+
+
 def cost_grid(ssp: SSP, J_E: np.ndarray, cost_scale: float = 1.0, rounding: str = "exact") -> CostGrid:
     """The :class:`CostGrid` of ``ssp``, given its expected costs to the goal ``J_E`` (shape (S,)).
 
@@ -72,17 +100,14 @@ def cost_grid(ssp: SSP, J_E: np.ndarray, cost_scale: float = 1.0, rounding: str 
     if rounding not in ("exact", "down", "up"):
         raise ValueError(f"rounding must be 'exact', 'down' or 'up', got {rounding!r}")
     succ, prob = ssp.succ, ssp.prob
-    step = ssp.cost[:, :, None] + (0.0 if ssp.outcome_cost is None else ssp.outcome_cost)
-    live = prob > 0
-    scaled = np.where(live, step * cost_scale, 0.0)
-    slack = 1e-12 * np.maximum(1.0, np.abs(scaled))
-    steps = {"exact": np.rint(scaled), "down": np.floor(scaled + slack), "up": np.ceil(scaled - slack)}[rounding]
+    scaled, steps, live = _scaled_units(ssp, cost_scale, rounding)
     bad = live & (np.abs(scaled - steps) > 1e-9 * np.maximum(1.0, np.abs(scaled)))
     if rounding == "exact" and bad.any():
         s, a, k = (int(i) for i in np.argwhere(bad)[0])
         raise ValueError(
             f"static risk needs step costs on a common grid: cost_scale={cost_scale:g} times the cost "
-            f"{step[s, a, k]:.17g} of state {s}, action {a} (to state {int(succ[s, a, k])}) is not an integer; "
+            f"{step_costs(ssp)[s, a, k]:.17g} of state {s}, action {a} (to state {int(succ[s, a, k])}) is not an "
+            "integer; "
             "pass cost_scale= such that every cost times it is an integer (for example 10 for costs in tenths), "
             "or, for solve_static, cost_scale=None: a certified bracket between the costs rounded down and up"
         )
@@ -94,20 +119,15 @@ def cost_grid(ssp: SSP, J_E: np.ndarray, cost_scale: float = 1.0, rounding: str 
 
 
 def on_grid(ssp: SSP, cost_scale: float = 1.0) -> bool:
-    """Whether every step cost times ``cost_scale`` is an integer (to 1e-9)."""
-    step = ssp.cost[:, :, None] + (0.0 if ssp.outcome_cost is None else ssp.outcome_cost)
-    scaled = np.where(ssp.prob > 0, step * cost_scale, 0.0)
-    return bool(np.all(np.abs(scaled - np.rint(scaled)) <= 1e-9 * np.maximum(1.0, np.abs(scaled))))
+    """Whether every step cost times ``cost_scale`` is an integer (to 1e-9, :func:`cost_grid`'s test)."""
+    scaled, units, _ = _scaled_units(ssp, cost_scale, "exact")
+    return bool(np.all(np.abs(scaled - units) <= 1e-9 * np.maximum(1.0, np.abs(scaled))))
 
 
 def rounded_ssp(ssp: SSP, cost_scale: float, rounding: str) -> SSP:
     """``ssp`` with every step cost rounded ``"down"`` or ``"up"`` to the grid of ``cost_scale``
     (as outcome costs; the same transitions, goal and start)."""
-    step = ssp.cost[:, :, None] + (0.0 if ssp.outcome_cost is None else ssp.outcome_cost)
-    live = ssp.prob > 0
-    scaled = np.where(live, step * cost_scale, 0.0)
-    slack = 1e-12 * np.maximum(1.0, np.abs(scaled))
-    units = np.floor(scaled + slack) if rounding == "down" else np.ceil(scaled - slack)
+    _, units, live = _scaled_units(ssp, cost_scale, rounding)
     return SSP(ssp.succ, ssp.prob, np.zeros(ssp.cost.shape), ssp.goals, ssp.start, available=ssp.available,
                outcome_cost=np.where(live, units / cost_scale, 0.0))  # fmt: skip
 

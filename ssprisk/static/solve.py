@@ -65,7 +65,15 @@ from ssprisk.static.distribution import CostDistribution, StaticPolicy, cost_dis
 from ssprisk.static.entropic import critical_beta, evaluate_erm, solve_erm
 from ssprisk.static.evar import evar_search
 from ssprisk.static.exponential import EntropicModel
-from ssprisk.static.grid import MAX_BUDGET_BYTES, budget_bytes, cost_grid, on_grid, rounded_ssp, usable
+from ssprisk.static.grid import (
+    MAX_BUDGET_BYTES,
+    budget_bytes,
+    cost_grid,
+    on_grid,
+    rounded_ssp,
+    step_costs,
+    usable,
+)
 from ssprisk.status import CONVERGED, ILL_POSED, MAX_ITER, OPTIMAL, OPTIMAL_INACCURATE
 
 __all__ = ["StaticSolution", "solve_static", "evaluate_static", "parse_static", "policy_grid", "STATIC_MEASURES"]
@@ -300,8 +308,7 @@ def _off_grid(ssp, kind, eps, sol_e, tol, max_bytes, tail_tol, max_levels) -> St
     least as well (its cost is at most the rounded-up one), acting on the sum of the rounded-up
     step costs (``policy.rounding == "up"``). The bracket's width is about the grid step times
     the steps a run takes; the refinement stops at ``max_levels`` budget levels."""
-    step = np.broadcast_to(ssp.cost[:, :, None] + (0.0 if ssp.outcome_cost is None else ssp.outcome_cost),
-                           ssp.prob.shape)  # fmt: skip
+    step = step_costs(ssp)
     positive = step[(ssp.prob > 0) & (step > 0)]
     scale = 1.0 / float(positive.min())
     J0 = float(sol_e.J[ssp.start])
