@@ -29,6 +29,17 @@ from ssprisk.static.grid import step_costs
 __all__ = ["EntropicModel", "Factor", "evaluate_exponential"]
 
 
+def _visited(n: int, start: int, src: np.ndarray, dst: np.ndarray, edge: np.ndarray) -> np.ndarray:
+    """The states (bool, shape (n,)) the start reaches along the edges ``src -> dst`` where ``edge``
+    holds, by one breadth-first search (``scipy.sparse.csgraph``)."""
+    import scipy.sparse.csgraph as csgraph  # on first use: import ssprisk stays fast
+
+    graph = sp.csr_array((np.ones(int(edge.sum())), (src[edge], dst[edge])), shape=(n, n))
+    seen = np.zeros(n, bool)
+    seen[csgraph.breadth_first_order(graph, start, directed=True, return_predecessors=False)] = True
+    return seen
+
+
 @dataclass(frozen=True)
 class EntropicModel:
     r"""The part of an SSP the entropic DP works on: the states ``X`` the start reaches with the
@@ -52,14 +63,8 @@ class EntropicModel:
         live = prob > 0
         cost = np.where(live, step_costs(ssp), 0.0)
         allowed = allowed & ~ssp.is_goal[:, None]
-        seen = np.zeros(ssp.n_states, bool)
-        seen[ssp.start] = True
-        frontier = np.array([ssp.start])
-        while frontier.size:  # breadth-first over the usable actions
-            nxt = succ[frontier][live[frontier] & allowed[frontier][:, :, None]]
-            nxt = np.unique(nxt[~seen[nxt]])
-            seen[nxt] = True
-            frontier = nxt[~ssp.is_goal[nxt]]
+        src = np.broadcast_to(np.arange(ssp.n_states)[:, None, None], succ.shape)
+        seen = _visited(ssp.n_states, ssp.start, src, succ, live & allowed[:, :, None])  # over the usable actions
         allowed = allowed & seen[:, None]
         p = np.where(live, prob, 0.0)
         total = p.sum(axis=2, keepdims=True)
@@ -107,17 +112,10 @@ class EntropicModel:
     def reach(self, policy: np.ndarray) -> np.ndarray:
         """The non-goal states the start visits under ``policy`` (bool, shape (S,)), by one
         breadth-first search of the policy's graph on X."""
-        import scipy.sparse.csgraph as csgraph  # on first use: import ssprisk stays fast
-
-        S = self.is_goal.size
         st = self.states
         succ, live = self.succ[st, policy[st]], self.live[st, policy[st]]
         rows = np.broadcast_to(st[:, None], succ.shape)
-        graph = sp.csr_array((np.ones(int(live.sum())), (rows[live], succ[live])), shape=(S, S))
-        order = csgraph.breadth_first_order(graph, self.start, directed=True, return_predecessors=False)
-        seen = np.zeros(S, bool)
-        seen[order] = True
-        return seen & ~self.is_goal
+        return _visited(self.is_goal.size, self.start, rows, succ, live) & ~self.is_goal
 
     def tilted(self, V: np.ndarray, beta: float, states: np.ndarray):
         r"""At values ``V`` (finite on ``states``' successors or ``inf``): ``(gap, q, err)`` of shapes

@@ -460,11 +460,12 @@ def _finish(out: StaticSolution, tol: float, on_failure: str, t0: float) -> Stat
     return out
 
 
-def policy_grid(ssp: SSP, policy, *, cost_scale: float = 1.0, on_failure: str = "raise"):
+def policy_grid(ssp: SSP, policy, *, cost_scale: float = 1.0, on_failure: str = "raise", J_E=None):
     """The cost grid of ``ssp`` and ``policy`` on it: a :class:`StaticPolicy` keeps its own scale, a
     stationary policy (array of shape (S,)) becomes one on ``cost_scale``'s grid. What
     :func:`evaluate_static`, the rover's failure probability and :func:`ssprisk.simulate` of a
     budget-dependent policy build before :func:`ssprisk.static.distribution.cost_distribution`.
+    ``J_E``: the expected costs to the goal, when the caller has them (else they are solved).
 
     Returns
     -------
@@ -472,7 +473,7 @@ def policy_grid(ssp: SSP, policy, *, cost_scale: float = 1.0, on_failure: str = 
     """
     scale = policy.scale if isinstance(policy, StaticPolicy) else cost_scale
     rounding = policy.rounding if isinstance(policy, StaticPolicy) else "exact"
-    grid = cost_grid(ssp, _expected(ssp, on_failure).J, scale, rounding)
+    grid = cost_grid(ssp, _expected(ssp, on_failure).J if J_E is None else J_E, scale, rounding)
     if not isinstance(policy, StaticPolicy):
         policy = StaticPolicy.stationary(ssp.check_policy(policy), grid.scale)
     return grid, policy
@@ -493,10 +494,11 @@ def evaluate_static(ssp: SSP, policy, risk: str, *, cost_scale: float = 1.0, tai
     check_ssp(ssp)
     kind, eps = parse_static(risk)
     tol = DEFAULT_TOL[kind] if tol is None else float(tol)
-    grid, policy = policy_grid(ssp, policy, cost_scale=cost_scale)
+    sol_e = _expected(ssp, "raise")
+    grid, policy = policy_grid(ssp, policy, cost_scale=cost_scale, J_E=sol_e.J)
     spec = "e" if kind == "e" else f"{kind}:{eps:g}"
     if kind in ("erm", "evar") and policy.is_stationary and not (kind == "evar" and eps == 1.0):
-        return _entropic_of_policy(ssp, policy, kind, eps, grid, tol, tail_tol, max_beta)
+        return _entropic_of_policy(ssp, sol_e, policy, kind, eps, grid, tol, tail_tol, max_beta)
     dist = cost_distribution(ssp, grid, policy, tail_tol=tail_tol)
     value = {"e": dist.mean, "var": dist.var, "cvar": dist.cvar, "erm": dist.erm, "evar": dist.evar}[kind]
     value = value() if kind == "e" or (kind == "evar" and eps == 1.0) else value(eps)
@@ -509,8 +511,7 @@ def evaluate_static(ssp: SSP, policy, risk: str, *, cost_scale: float = 1.0, tai
     )
 
 
-def _entropic_of_policy(ssp, policy: StaticPolicy, kind, param, grid, tol, tail_tol, max_beta) -> StaticSolution:
-    sol_e = _expected(ssp, "raise")
+def _entropic_of_policy(ssp, sol_e, policy: StaticPolicy, kind, param, grid, tol, tail_tol, max_beta):
     model = EntropicModel.build(ssp, sol_e.J, usable(ssp, sol_e.J))
     pol = policy.fallback
     spec = f"{kind}:{param:g}"
