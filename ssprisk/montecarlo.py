@@ -230,11 +230,7 @@ def simulate(
     if exact and static is not None:
         ex, ex_se, ex_goal = _static_exact(ssp, static, maps, fail, bumps, runs)
     elif exact and maps is not None:
-        keys, inverse = np.unique(maps, axis=0, return_inverse=True)
-        per_map = np.array([hitting_probability(ssp, pol, m, bumps=bumps)[ssp.start] for m in keys])
-        vals = per_map[inverse.ravel()]
-        ex = float(vals.mean())
-        ex_se = float(vals.std(ddof=1) / math.sqrt(runs)) if runs > 1 else float("nan")
+        ex, ex_se = _over_maps(maps, runs, lambda m: hitting_probability(ssp, pol, m, bumps=bumps)[ssp.start])
     elif exact:
         ex, ex_se = float(hitting_probability(ssp, pol, fail)[ssp.start]), 0.0
         ex_goal = float(hitting_probability(ssp, pol, ssp.is_goal.copy(), others=fail)[ssp.start])
@@ -372,11 +368,17 @@ def _static_exact(ssp: SSP, policy: StaticPolicy, maps, fail, bumps, runs: int):
     if maps is None:
         dist = cost_distribution(ssp, costs, policy, fail_states=fail, fail_atoms=bumps)
         return float(dist.failure), 0.0, float(dist.probs.sum())
+    mean, se = _over_maps(maps, runs, lambda m: cost_distribution(ssp, costs, policy, fail_states=m,
+                                                                   fail_atoms=bumps).failure)  # fmt: skip
+    return mean, se, float("nan")
+
+
+def _over_maps(maps: np.ndarray, runs: int, failure_on) -> tuple[float, float]:
+    """Mean and standard error over the runs of ``failure_on(map)``, computed once per distinct map."""
     keys, inverse = np.unique(maps, axis=0, return_inverse=True)
-    per_map = np.array([cost_distribution(ssp, costs, policy, fail_states=m, fail_atoms=bumps).failure for m in keys])
-    vals = per_map[inverse.ravel()]
+    vals = np.array([failure_on(m) for m in keys])[inverse.ravel()]
     se = float(vals.std(ddof=1) / math.sqrt(runs)) if runs > 1 else float("nan")
-    return float(vals.mean()), se, float("nan")
+    return float(vals.mean()), se
 
 
 # ------------------------------------------------------------------------------ failure analysis
