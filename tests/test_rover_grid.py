@@ -5,7 +5,7 @@ import pytest
 
 import ssprisk
 from ssprisk import CVaR, EVaR, Expectation, solve
-from ssprisk.rover.grid import PAPER_SIZES, PAPER_UNCERTAIN, RoverGrid, paper_grid
+from ssprisk.rover.grid import PAPER_SEEDS, PAPER_SIZES, PAPER_UNCERTAIN, RoverGrid, paper_grid
 
 
 @pytest.mark.parametrize("model", ["uniform", "lateral"])
@@ -129,3 +129,15 @@ def test_bad_arguments(kwargs, match):
 def test_paper_grid_unknown_size():
     with pytest.raises(ValueError, match="Table 1 has grids"):
         paper_grid(5, 5)
+
+
+def test_walled_in_cells_leave_the_start_certified():
+    # Table 1's 10x10 map with wall obstacles: ten free cells are enclosed, the start never reaches them
+    g = RoverGrid(10, 10, seed=PAPER_SEEDS[(10, 10)], n_uncertain=4, obstacle_mode="wall", collision_cost=5.0)
+    sol = ssprisk.solve(g.ssp, "e")
+    walled = [6, 7, 8, 9, 17, 18, 19, 28, 29, 39]
+    assert sol.status == "optimal" and np.isfinite(sol.value_at())
+    assert sol.infinite_states.tolist() == walled
+    # the walled cells' support cannot include the start's reachable set: removing them changes nothing
+    cert = ssprisk.robust_certificate(g.ssp, "e")
+    assert cert.start_finite and not cert.reachable[walled].any()

@@ -72,16 +72,32 @@ def test_ill_posed_can_return_instead_of_raise():
     assert "infinite" in sol.message
 
 
-def test_partially_ill_posed_values_solved_exactly_elsewhere():
+def _trap_beside_start(start):
     # state 0 is a CVaR_0.5 trap; state 1 goes to the goal in one step at cost 2.
     succ = np.array([[[0, 2]], [[2, 2]], [[2, 2]]])
     prob = np.array([[[0.5, 0.5]], [[1.0, 0.0]], [[1.0, 0.0]]])
-    ssp = ssprisk.SSP(succ, prob, [1.0, 2.0, 0.0], goal=2, start=1)
+    return ssprisk.SSP(succ, prob, [1.0, 2.0, 0.0], goal=2, start=start)
+
+
+def test_partially_ill_posed_values_solved_exactly_elsewhere():
+    ssp = _trap_beside_start(start=0)  # the start is the infinite state
     for method in ("pi", "vi", "newton"):
         sol = solve(ssp, CVaR(0.5), method=method, on_failure="return")
         assert sol.J[0] == np.inf and sol.J[1] == pytest.approx(2.0) and not sol.converged
     with pytest.raises(IllPosedError):
         solve(ssp, CVaR(0.5))
+
+
+@pytest.mark.parametrize("method", ["pi", "vi", "newton", "dcp"])
+def test_infinite_values_the_start_cannot_reach_do_not_fail(method):
+    ssp = _trap_beside_start(start=1)  # 1 never reaches the trap 0
+    sol = solve(ssp, CVaR(0.5), method=method)
+    assert sol.status == "optimal" and sol.value_at() == pytest.approx(2.0, rel=1e-6)
+    assert sol.J[0] == np.inf and sol.infinite_states.tolist() == [0]
+    assert "cannot reach (0" in sol.message
+    cert = ssprisk.robust_certificate(ssp, CVaR(0.5))
+    assert not cert.finite and cert.start_finite and cert.unreachable_infinite.tolist() == [0]
+    assert "start cannot reach any of them" in cert.describe(ssp.start)
 
 
 @pytest.mark.parametrize(

@@ -236,6 +236,8 @@ def _solve_grid(args, risk) -> int:
         f"{sol.wall_time * 1e3:.1f} ms; {sol.message}"
     )
     verdict = "finite" if cert.finite else f"INFINITE values at {cert.offending_states.size} state(s)"
+    if not cert.finite and cert.start_finite:
+        verdict += ", none of which the start can reach (its values are finite)"
     print(f"robust certificate: {verdict}")
     print(grid.render(sol.policy, legend=True, infinite=~np.isfinite(sol.J)))
     if args.plot:

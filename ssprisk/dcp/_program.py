@@ -69,6 +69,7 @@ default 0.005 makes the first subproblem run to the bounds).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import itertools
 import time
 import warnings
@@ -94,6 +95,7 @@ from ssprisk.solvers.methods import policy_iteration
 from ssprisk.solvers.settings import DCPSettings
 from ssprisk.solvers.solution import Solution, SolverStats
 from ssprisk.status import OPTIMAL, OPTIMAL_INACCURATE, UNBOUNDED, from_cvxpy
+from ssprisk.wellposed.certificate import finite_certificate, finite_part
 
 __all__ = ["RiskTransition", "build_dcp", "solve_dcp"]
 
@@ -385,6 +387,21 @@ def _start_point(ssp: SSP, init) -> np.ndarray:
     return init
 
 
+def _on_finite_part(ssp: SSP, risk: RiskMeasure, s: DCPSettings, cert) -> Solution:
+    """The DCP of the finite states alone (:func:`ssprisk.wellposed.finite_part`), expanded back:
+    infinite values the start cannot reach leave the program without a finite optimum, and
+    change no finite value."""
+    sub, states = finite_part(ssp, cert)
+    init = s.init if isinstance(s.init, str) else np.asarray(s.init, dtype=np.float64)[states]
+    sol = solve_dcp(sub, risk, settings=dataclasses.replace(s, init=init))
+    J = np.full(ssp.n_states, np.inf)
+    J[states] = sol.J
+    policy = np.zeros(ssp.n_states, dtype=np.int64)
+    policy[states] = sol.policy
+    message = sol.message + cert.unreachable_note()
+    return dataclasses.replace(sol, J=J, policy=policy, start=ssp.start, message=message, certificate=cert)
+
+
 def _check_init(ssp: SSP, init):
     if isinstance(init, str):
         return init
@@ -484,6 +501,9 @@ def solve_dcp(ssp: SSP, risk: RiskMeasure, *, settings: DCPSettings | None = Non
     """
     s = DCPSettings.build(settings, **options)
     _check_init(ssp, s.init)  # before building the program
+    cert = finite_certificate(ssp, risk)
+    if not cert.finite and cert.start_finite:
+        return _on_finite_part(ssp, risk, s, cert)
     t0 = time.perf_counter()
     opts = {"upper": s.upper, "zeta_bounds": s.zeta_bounds, "solver": s.solver, "evar_backend": s.evar_backend}
     try:

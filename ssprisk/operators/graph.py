@@ -2,7 +2,8 @@ r"""Graph algorithms on the transition structure: reachability, attractors, shor
 
 One routine each, used by every layer above:
 
-* :func:`reachers`: which states reach a target set in a weighted graph (a BFS);
+* :func:`reachers`: which states reach a target set in a weighted graph (a BFS), and
+  :func:`visited` / :func:`start_reach` the states a start reaches (a forward BFS);
 * :func:`attractor`: the backward attractor of the goal for a pair test (plain reachability,
   :func:`graph_escape`, or the robust test of a risk envelope, :func:`risk_escape`), with its
   layers and an attracting policy; :func:`robust_attractor` is the public form, and
@@ -37,6 +38,8 @@ __all__ = [
     "robust_attractor",
     "reachers",
     "shortest_path_policy",
+    "start_reach",
+    "visited",
     "usable_actions",
     "zero_cost_trap",
 ]
@@ -64,6 +67,27 @@ def reachers(succ: np.ndarray, weight: np.ndarray, src: np.ndarray, targets: np.
     S, K = succ.shape
     keep = (weight.ravel() > 0) & np.repeat(src, K)
     return _reverse_search(np.repeat(np.arange(S), K)[keep], succ.ravel()[keep], targets)
+
+
+def visited(n: int, start: int, src: np.ndarray, dst: np.ndarray, edge: np.ndarray | None = None) -> np.ndarray:
+    """The states (bool, shape (n,)) that ``start`` reaches along the edges ``src -> dst`` (flat or
+    same-shape int arrays) where ``edge`` holds, by one forward breadth-first search."""
+    import scipy.sparse.csgraph as csgraph  # on first use: import ssprisk stays fast
+
+    if edge is not None:
+        src, dst = src[edge], dst[edge]
+    graph = sp.csr_array((np.ones(src.size, dtype=np.int8), (src.ravel(), dst.ravel())), shape=(n, n))
+    seen = np.zeros(n, bool)
+    seen[csgraph.breadth_first_order(graph, start, directed=True, return_predecessors=False)] = True
+    return seen
+
+
+def start_reach(ssp: SSP, allowed: np.ndarray | None = None) -> np.ndarray:
+    """The states (bool, shape (S,)) the start state reaches with positive probability under some
+    policy using the ``allowed`` actions (default: every available action)."""
+    pairs, succ, _ = ssp.positive_atoms(probabilities=False)
+    ok = (ssp.available if allowed is None else allowed & ssp.available).ravel()[pairs]
+    return visited(ssp.n_states, ssp.start, pairs // ssp.n_actions, succ, ok)
 
 
 def edge_reachers(tail: np.ndarray, head: np.ndarray, src: np.ndarray, targets: np.ndarray) -> np.ndarray:

@@ -35,7 +35,7 @@ from ssprisk.batch.sweep import sweep
 from ssprisk.risk import RiskMeasure
 from ssprisk.rover.grid import PAPER_SIZES, PAPER_UNCERTAIN, RoverGrid, paper_grid_spec
 from ssprisk.static import parse_static
-from ssprisk.status import CONVERGED, ILL_POSED
+from ssprisk.status import CONVERGED
 
 __all__ = [
     "MODEL_VARIANTS",
@@ -130,8 +130,8 @@ def model_panel(
     pandas.DataFrame
         One row per (variant, grid, risk): ``J, J_over_E, status, rel_accuracy, approx`` (True:
         the value's certified accuracy is worse than :data:`APPROX_ACCURACY`, order of magnitude
-        only; a status ``ill_posed`` with a finite ``J`` means some state the start never
-        reaches, such as a cell walled in by ``"wall"`` obstacles, has an infinite value),
+        only; cells walled in by ``"wall"`` obstacles, which the start never reaches, have
+        infinite values and leave the status ``optimal``),
         ``horizon, effective_slip, fr, floor, headroom`` (``fr`` the exact collision probability
         on the nominal map, ``headroom`` the risk-neutral policy's ``fr`` minus the floor), and
         per (variant, grid) the flags ``falls_cvar, falls_evar, same_order, orderings``.
@@ -156,8 +156,7 @@ def model_panel(
             "orderings": _orderings(J),
         }
         for r in g.itertuples():
-            # ill_posed: some unreachable state is infinite (a walled-in cell); s0's value is certified
-            certified = (r.status in CONVERGED or r.status == ILL_POSED) and np.isfinite(r.J)
+            certified = r.status in CONVERGED and np.isfinite(r.J)
             approx = not (certified and r.rel_accuracy <= APPROX_ACCURACY)
             rows.append({
                 "variant": variant, "grid": grid, "risk": r.risk, "J": r.J, "J_over_E": r.J / J["E"],

@@ -401,10 +401,12 @@ def finish(
             f"; the worst-case chain needs about {horizon:.1e} expected steps, so the values are beyond what "
             "double precision resolves (order of magnitude only)"
         )
-    ill = not bool(ctx.finite.all())
+    ill = not bool(ctx.finite.all()) and not ctx.cert.start_finite
     if ill:
         message = ctx.cert.describe(ctx.ssp.start) + " Finite values were solved exactly. " + message
         status = ILL_POSED
+    elif not ctx.finite.all():  # infinite values the start cannot reach: listed, and no failure
+        message += ctx.cert.unreachable_note()
     sol = Solution(
         J=ctx.fill(rec.J),
         policy=np.asarray(rec.policy, dtype=np.int64),

@@ -216,8 +216,9 @@ def make_context(
 
     ``progress`` and ``name`` set up the bar over the solver's iterations (``ctx.meter``).
 
-    Raises :class:`~ssprisk.IllPosedError` when the certificate proves infinite values and
-    ``on_failure="raise"``; otherwise the context is restricted to the finite states.
+    Raises :class:`~ssprisk.IllPosedError` when the certificate proves an infinite value at a
+    state the start can reach and ``on_failure="raise"``; otherwise the context is restricted
+    to the finite states (infinite values the start cannot reach never make a solve fail).
     """
     _check_ssp_and_risk(ssp, risk)
     t0 = time.perf_counter()
@@ -233,7 +234,7 @@ def make_context(
         finite, allowed, cert = np.ones(S, bool), None, None
     else:
         cert = finite_certificate(ssp, risk) if cert is None else _given_certificate(ssp, risk, cert)
-        if not cert.finite and on_failure == "raise":
+        if not cert.start_finite and on_failure == "raise":
             raise IllPosedError(cert.describe(ssp.start), states=cert.offending_states, certificate=cert)
         finite = cert.finite_states.copy()
         allowed = None if cert.finite else cert.allowed

@@ -67,7 +67,7 @@ class Solution:
     Attributes
     ----------
     J : ndarray of shape (n_states,)
-        The value function (``+inf`` where the value is infinite).
+        The value function (``+inf`` where the value is infinite; see :attr:`infinite_states`).
     policy : ndarray of int, shape (n_states,)
         A greedy (optimal) stationary policy, or the evaluated policy.
     n_iter : int
@@ -134,6 +134,12 @@ class Solution:
     def ill_posed(self) -> bool:
         """Whether some values are infinite."""
         return self.status == ILL_POSED
+
+    @property
+    def infinite_states(self) -> np.ndarray:
+        """The states with :math:`J = +\\infty` (int, sorted). With status ``"optimal"`` these are
+        states the start cannot reach (the values it can reach are finite and certified)."""
+        return np.flatnonzero(np.isposinf(self.J))
 
     @property
     def residual(self) -> float:

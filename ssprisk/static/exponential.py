@@ -24,20 +24,10 @@ import numpy as np
 import scipy.sparse as sp
 
 from ssprisk.model.mdp import SSP
+from ssprisk.operators.graph import visited
 from ssprisk.static.grid import step_costs
 
 __all__ = ["EntropicModel", "Factor", "evaluate_exponential"]
-
-
-def _visited(n: int, start: int, src: np.ndarray, dst: np.ndarray, edge: np.ndarray) -> np.ndarray:
-    """The states (bool, shape (n,)) the start reaches along the edges ``src -> dst`` where ``edge``
-    holds, by one breadth-first search (``scipy.sparse.csgraph``)."""
-    import scipy.sparse.csgraph as csgraph  # on first use: import ssprisk stays fast
-
-    graph = sp.csr_array((np.ones(int(edge.sum())), (src[edge], dst[edge])), shape=(n, n))
-    seen = np.zeros(n, bool)
-    seen[csgraph.breadth_first_order(graph, start, directed=True, return_predecessors=False)] = True
-    return seen
 
 
 @dataclass(frozen=True)
@@ -64,7 +54,7 @@ class EntropicModel:
         cost = np.where(live, step_costs(ssp), 0.0)
         allowed = allowed & ~ssp.is_goal[:, None]
         src = np.broadcast_to(np.arange(ssp.n_states)[:, None, None], succ.shape)
-        seen = _visited(ssp.n_states, ssp.start, src, succ, live & allowed[:, :, None])  # over the usable actions
+        seen = visited(ssp.n_states, ssp.start, src, succ, live & allowed[:, :, None])  # over the usable actions
         allowed = allowed & seen[:, None]
         p = np.where(live, prob, 0.0)
         total = p.sum(axis=2, keepdims=True)
@@ -115,7 +105,7 @@ class EntropicModel:
         st = self.states
         succ, live = self.succ[st, policy[st]], self.live[st, policy[st]]
         rows = np.broadcast_to(st[:, None], succ.shape)
-        return _visited(self.is_goal.size, self.start, rows, succ, live) & ~self.is_goal
+        return visited(self.is_goal.size, self.start, rows, succ, live) & ~self.is_goal
 
     def tilted(self, V: np.ndarray, beta: float, states: np.ndarray):
         r"""At values ``V`` (finite on ``states``' successors or ``inf``): ``(gap, q, err)`` of shapes

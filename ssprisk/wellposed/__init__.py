@@ -14,6 +14,7 @@ from ssprisk.wellposed.certificate import (
     RobustCertificate,
     check_assumption1,
     finite_certificate,
+    finite_part,
     proposition2_bound,
     tau_bound,
 )
@@ -25,5 +26,6 @@ __all__ = [
     "proposition2_bound",
     "RobustCertificate",
     "finite_certificate",
+    "finite_part",
     "tau_bound",
 ]

@@ -84,7 +84,14 @@ import numpy as np
 
 from ssprisk.model.mdp import SSP, check_ssp
 from ssprisk.operators.bellman import block_values
-from ssprisk.operators.graph import Attractor, attractor, edge_reachers, graph_escape, robust_attractor
+from ssprisk.operators.graph import (
+    Attractor,
+    attractor,
+    edge_reachers,
+    graph_escape,
+    robust_attractor,
+    start_reach,
+)
 from ssprisk.risk import Expectation, RiskMeasure, check_risk
 
 __all__ = [
@@ -93,6 +100,7 @@ __all__ = [
     "RobustCertificate",
     "check_assumption1",
     "finite_certificate",
+    "finite_part",
     "proposition2_bound",
     "tau_bound",
     # re-exported from ssprisk.operators.graph, where they live
@@ -298,6 +306,11 @@ class RobustCertificate:
         ``"evaluation"`` (the certified value of ``policy``), ``"tau"`` (the :math:`\tau`-step
         bound along ``policy``), ``"all_policies"`` (the :math:`\tau`-step bound over every
         policy, when it is the smaller) or ``"none"``.
+    reachable : ndarray of bool, shape (S,) or None
+        The states the start reaches with positive probability under some policy (computed
+        only when some value is infinite; None otherwise). Infinite values elsewhere concern
+        no run from the start: the solvers then answer, with ``inf`` there
+        (:attr:`start_finite`).
     """
 
     finite: bool
@@ -313,6 +326,28 @@ class RobustCertificate:
     traps: np.ndarray
     risk: RiskMeasure
     bound_method: str = "none"
+    reachable: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def start_finite(self) -> bool:
+        """Whether every state the start can reach has a finite :math:`J^*` (True when all do)."""
+        return self.finite or bool(self.finite_states[self.reachable].all())
+
+    @property
+    def unreachable_infinite(self) -> np.ndarray:
+        """The offending states the start cannot reach under any policy (int, sorted)."""
+        if self.finite:
+            return np.empty(0, dtype=np.int64)
+        return np.flatnonzero(~self.finite_states & ~self.reachable)
+
+    def unreachable_note(self) -> str:
+        """The clause a solver's message adds for :attr:`unreachable_infinite` ("" when none)."""
+        far = self.unreachable_infinite
+        if not far.size:
+            return ""
+        return (
+            f"; J = inf at {far.size} state(s) the start cannot reach ({_show(far)}: no robustly proper policy there)"
+        )
 
     def describe(self, start: int | None = None) -> str:
         """Why the values are infinite, in words (the message of :class:`~ssprisk.IllPosedError`).
@@ -335,6 +370,14 @@ class RobustCertificate:
                 f"probability of 1 (for CVaR/EVaR: every action has T(states that reach the goal | s, a) "
                 f"<= 1 - eps). The paper's Assumption 1 does not rule this out; see ssprisk.robust_certificate."
             )
+        far = self.unreachable_infinite
+        if far.size and self.start_finite:
+            why += (
+                " The start cannot reach any of them under any policy, so every value it can reach is finite: "
+                "the solvers answer, with J = inf at those states."
+            )
+        elif far.size:
+            why += f" Of these, {_show(far)} cannot be reached from the start."
         if self.traps.size:
             why += (
                 f" States {_show(self.traps)} cannot reach the goal under any policy (absorbing traps): "
@@ -388,7 +431,42 @@ def finite_certificate(ssp: SSP, risk: RiskMeasure) -> RobustCertificate:
         u_bar=np.nan,
         traps=_traps(ssp, F),
         risk=risk,
+        reachable=None if finite else start_reach(ssp),
     )
+
+
+def finite_part(ssp: SSP, cert: RobustCertificate) -> tuple[SSP, np.ndarray]:
+    r"""The SSP on the finite states :math:`F` alone, with only the actions supported in :math:`F`.
+
+    Its values are :math:`J^*` on :math:`F`: a robustly proper policy never uses an action that
+    can reach a state outside :math:`F` (there :math:`J^* = \infty`), so removing those
+    actions and states changes no finite value. For methods that need every value finite (the
+    DCP), when the start cannot reach the infinite states (:attr:`RobustCertificate.start_finite`).
+
+    Returns
+    -------
+    sub : SSP
+        States renumbered in increasing order of ``states``; the other actions unavailable.
+    states : ndarray of int
+        The original index of each state of ``sub``.
+    """
+    if not cert.start_finite:
+        raise ValueError("the start reaches a state with an infinite value: the finite part has no start")
+    F, keep = cert.finite_states, cert.allowed & cert.finite_states[:, None]
+    states = np.flatnonzero(F)
+    new = np.cumsum(F) - 1
+    succ, prob = ssp.succ[states], ssp.prob[states]
+    own = np.broadcast_to(np.arange(states.size)[:, None, None], succ.shape)
+    live = keep[states][:, :, None] & (prob > 0)
+    sub_succ = np.where(live, new[succ], own)  # padding and dropped rows point at the state itself
+    sub_prob = np.where(keep[states][:, :, None], np.where(live, prob, 0.0), 0.0)
+    sub_prob[:, :, 0] += ~keep[states]  # a dropped action: a valid self-loop, marked unavailable
+    tcost = None if ssp.outcome_cost is None else np.where(live, ssp.outcome_cost[states], 0.0)
+    avail = keep[states]
+    avail[ssp.is_goal[states]] = True
+    sub = SSP.from_successors(sub_succ, sub_prob, ssp.cost[states], new[ssp.goals], int(new[ssp.start]),
+                              available=avail, outcome_cost=tcost)  # fmt: skip
+    return sub, states
 
 
 def tau_bound(
