@@ -7,6 +7,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -222,7 +223,61 @@ def test_bad_sweep_configs_are_usage_errors(text, argv, match, tmp_path, capsys)
 
 def test_the_example_config_expands():
     import tomllib
-    from pathlib import Path
 
     doc = tomllib.loads((Path(__file__).resolve().parents[1] / "examples" / "sweep_random_maps.toml").read_text())
     assert len(expand(doc["tasks"])) == 120 and doc["seed"] == 2021
+
+
+def _children(pid: int) -> set[int]:
+    """The live processes whose parent is ``pid`` (from /proc)."""
+    kids = set()
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:  # gone meanwhile
+            continue
+        if int(fields[1]) == pid and fields[0] != "Z":
+            kids.add(int(stat.parent.name))
+    return kids
+
+
+def _alive(pids: set[int]) -> set[int]:
+    alive = set()
+    for p in pids:
+        try:
+            state = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if state != "Z":
+            alive.add(p)
+    return alive
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_a_sigkilled_sweep_leaves_no_worker_and_its_resume_gives_every_task_once(tmp_path):
+    config = tmp_path / "k.toml"
+    config.write_text(f'[tasks]\ngrid = "10x10"\nmap_seed = {list(range(24))}\nrisk = ["e", "cvar:0.3"]\nruns = 3000\n')
+    out = tmp_path / "out"
+    argv = [sys.executable, "-m", "ssprisk", "sweep", str(config), "--out", str(out), "--workers", "2"]
+    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    workers: set[int] = set()
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:  # until both workers run and one part is stored
+        workers |= _children(proc.pid)
+        if len(workers) >= 2 and list((out / "parts").glob("part-*.parquet")):
+            break
+        time.sleep(0.1)
+    assert proc.poll() is None and len(workers) >= 2, "the sweep ended before it could be killed: make it longer"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=10)
+    deadline = time.monotonic() + 10
+    while _alive(workers) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not _alive(workers), f"workers {sorted(_alive(workers))} outlived the killed sweep"
+    stored = len(load_results(out))
+    assert 0 < stored < 48
+    res = subprocess.run(argv, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert f"{48 - stored} computed now, {stored} from" in res.stdout
+    df = pd.read_parquet(out / "results.parquet")
+    assert len(df) == 48 and df.key.is_unique and (df.status == "optimal").all()

@@ -64,7 +64,9 @@ complete or absent, where an appended CSV line can be cut in half by a kill.
 Executors
 ---------
 ``executor=None`` runs on a local :class:`concurrent.futures.ProcessPoolExecutor` with
-``workers`` processes (default ``os.cpu_count()``); ``"serial"`` in this process; any
+``workers`` processes (default ``os.cpu_count()``), which exit within about a second when
+the sweep's process dies, even by ``SIGKILL``
+(:func:`ssprisk.runtime.processes.die_with_parent`); ``"serial"`` in this process; any
 :class:`concurrent.futures.Executor`; or a ``dask.distributed.Client`` (``pip install
 ssprisk[dask]``), through its futures API::
 
@@ -115,6 +117,7 @@ from ssprisk.rover.analyses import (
 )
 from ssprisk.rover.grid import RoverGrid
 from ssprisk.runtime.outputs import atomic_path
+from ssprisk.runtime.processes import die_with_parent
 from ssprisk.runtime.progress import bar, check_progress
 from ssprisk.static import solve_static
 
@@ -432,7 +435,8 @@ def _completed(executor, jobs: list[tuple], workers: int | None) -> Iterator[dic
         return
     if executor is None:
         n = workers or os.cpu_count() or 1
-        with cf.ProcessPoolExecutor(max_workers=n) as pool:
+        # workers exit when this process dies, by any signal: no orphan blocks on the queue's lock
+        with cf.ProcessPoolExecutor(max_workers=n, initializer=die_with_parent, initargs=(os.getpid(),)) as pool:
             yield from _executor_completed(pool, _chunks(jobs, n))
         return
     if not isinstance(executor, cf.Executor):
