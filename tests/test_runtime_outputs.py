@@ -106,7 +106,8 @@ def test_reproduce_interrupted_while_drawing_keeps_the_earlier_run(tmp_path, mon
     for name in ("table1", "sensitivity", "model_panel"):
         frame = pandas.read_csv(quick_run.out / f"{name}.csv")
         monkeypatch.setattr(cli, name, lambda *a, _frame=frame, **k: _frame.copy())
-    assert main(["reproduce", "--quick", "--runs", "100", "--out", str(tmp_path)]) == 130
+    # the earlier files have no manifest: --force writes beside them (see test_cli_runs for the refusal)
+    assert main(["reproduce", "--quick", "--runs", "100", "--force", "--out", str(tmp_path)]) == 130
     assert len(calls) == 5 and "interrupted" in capsys.readouterr().err
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == earlier
 

@@ -8,13 +8,15 @@
 ``ssprisk demo``       the one-state counterexample to Proposition 2.
 
 Every expected failure is one line on stderr with an exit status: 2 for bad arguments,
-output paths that cannot be written, a complete earlier run in ``--out`` (without
-``--force``) and requests whose estimated memory exceeds the available memory, all checked
-before any computation; 1 for a solve that is ill-posed or not converged (no unsolved value
-is printed as ``J*(s0)``) and other errors; 130 for an interrupt.
+output paths that cannot be written, a complete earlier run in ``--out``, or files there
+that no manifest of ours lists (both without ``--force``), and requests whose estimated
+memory exceeds the available memory, all checked before any computation; 1 for a solve
+that is ill-posed or not converged (no unsolved value is printed as ``J*(s0)``) and other
+errors; 130 for an interrupt, 143 for ``SIGTERM``.
 
-``reproduce`` and ``figures`` stage their outputs and move them into place only when all
-exist, then write ``manifest.json`` (:mod:`ssprisk.runtime.outputs`); the data files hold no
+``reproduce`` and ``figures`` stage their outputs with their ``manifest.json`` and commit them
+into place as a whole, journaled and with interrupts deferred, so that ``--out`` holds one
+whole run at any moment (:mod:`ssprisk.runtime.outputs`); the data files hold no
 timings (those go to ``timings.csv``), so two runs give byte-identical tables. Progress bars
 go to stderr, on a terminal or with ``--progress`` (:mod:`ssprisk.runtime.progress`).
 """
@@ -54,7 +56,16 @@ from ssprisk.paper.variants import model_panel
 from ssprisk.risk import CVaR, EVaR, Expectation, parse_risk
 from ssprisk.rover.grid import PAPER_SEEDS, PAPER_SIZES, PAPER_UNCERTAIN, RoverGrid
 from ssprisk.rover.gridworld import OBSTACLE_MODES, SLIP_MODELS
-from ssprisk.runtime.outputs import MANIFEST, atomic_path, read_manifest, staged_folder, write_manifest
+from ssprisk.runtime.outputs import (
+    MANIFEST,
+    atomic_path,
+    foreign_files,
+    read_manifest,
+    recover,
+    staged_folder,
+    write_manifest,
+)
+from ssprisk.runtime.processes import Terminated, sigterm_raises
 from ssprisk.solvers.bounds import robust_certificate
 from ssprisk.static import parse_static
 from ssprisk.status import ILL_POSED
@@ -254,18 +265,30 @@ _TIME_COLUMNS = ("time_s", "time_dcp_exact", "time_dcp_paper")
 
 
 def _refuse_complete_run(out: Path, force: bool) -> None:
-    """A folder with a manifest holds a complete run: replace it only with ``--force``."""
-    if not force and read_manifest(out) is not None:
+    """``--out`` must be empty or hold one run of ours: replace it, or write beside others' files,
+    only with ``--force``. An interrupted commit found there is settled first."""
+    recover(out)
+    if force:
+        return
+    if read_manifest(out) is not None:
         raise _UsageError(
             f"--out {str(out)!r} already holds a complete run ({MANIFEST}); "
             "pass --force to replace it, or name another folder"
         )
+    foreign = foreign_files(out)
+    if foreign:
+        shown = ", ".join(foreign[:5]) + (", ..." if len(foreign) > 5 else "")
+        raise _UsageError(
+            f"--out {str(out)!r} holds {len(foreign)} file(s) no ssprisk manifest lists ({shown}); "
+            "pass --force to write beside them (files of the same name are replaced), or name an empty folder"
+        )
 
 
-def _finish_stage(stage: Path, out: Path) -> list[str]:
-    """The staged file names; the old manifest goes first, so a half-moved folder has none."""
-    (out / MANIFEST).unlink(missing_ok=True)
-    return sorted(str(p.relative_to(stage)) for p in stage.rglob("*") if p.is_file())
+def _stage_manifest(stage: Path, args, **fields) -> list[str]:
+    """Write the run's manifest into the stage (committed last, with the files); the staged names."""
+    names = sorted(str(p.relative_to(stage)) for p in stage.rglob("*") if p.is_file())
+    write_manifest(stage, names, command=args.command_line, **fields)
+    return names
 
 
 def _reproduce_tables(args, stage: Path, runs: int, timings: dict):
@@ -328,14 +351,13 @@ def _reproduce(args) -> int:
         t0 = time.perf_counter()
         n_fig = len(figures.main(stage, table=table, sens=sens, panel=panel, static=static, quick=args.quick))
         timings["figures"] = time.perf_counter() - t0
-        names = _finish_stage(stage, out)
-    timings["total"] = time.perf_counter() - t_start
-    seeds = {
-        "table1": TABLE1_SEED,
-        "sensitivity": SENSITIVITY_SEED,
-        "maps": {f"{m}x{n}": v for (m, n), v in PAPER_SEEDS.items()},
-    }
-    write_manifest(out, names, command=args.command_line, seeds=seeds, timings=timings)
+        timings["total"] = time.perf_counter() - t_start
+        seeds = {
+            "table1": TABLE1_SEED,
+            "sensitivity": SENSITIVITY_SEED,
+            "maps": {f"{m}x{n}": v for (m, n), v in PAPER_SEEDS.items()},
+        }
+        _stage_manifest(stage, args, seeds=seeds, timings=timings)
     with pandas.option_context("display.width", 200, "display.max_columns", 20, "display.precision", 4):
         cols = ["grid", "risk", "J", "J_paper", "fr", "fr_exact", "fr_paper"]
         if "J_dcp_exact" in table:
@@ -359,8 +381,7 @@ def _figures(args) -> int:
     t0 = time.perf_counter()
     with staged_folder(out) as stage:
         figures.main(stage, runs=args.runs, quick=args.quick, progress=args.progress)
-        names = _finish_stage(stage, out)
-    write_manifest(out, names, command=args.command_line, timings={"total": time.perf_counter() - t0})
+        names = _stage_manifest(stage, args, timings={"total": time.perf_counter() - t0})
     for name in names:
         print(out / name)
     return 0
@@ -523,10 +544,14 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(_join_negative_grid(argv))
     args.command_line = ["ssprisk", *argv]
     try:
-        return int(args.func(args) or 0)
+        with sigterm_raises():  # SIGTERM cleans up as Ctrl-C does
+            return int(args.func(args) or 0)
     except _UsageError as exc:
         print(f"ssprisk: error: {exc}", file=sys.stderr)
         return 2
+    except Terminated:
+        print("ssprisk: terminated (no partial output file was left)", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:  # outputs are atomic: whatever was complete before is intact
         print("ssprisk: interrupted (no partial output file was left)", file=sys.stderr)
         return 130

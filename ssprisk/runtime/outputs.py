@@ -7,10 +7,13 @@ disk, and only then moved over the final name. An exception or a ``KeyboardInter
 writing removes the temporary file and leaves whatever was under the final name before (a
 previous run's output) untouched.
 
-A command that writes several files (``ssprisk reproduce``) writes them into a
-:func:`staged_folder` and moves them into place only when all exist, then writes a
-``manifest.json`` (:func:`write_manifest`) last: its presence, with matching checksums
-(:func:`verify_manifest`), is what marks a folder as holding one complete run.
+A command that writes several files (``ssprisk reproduce``) writes them, and a
+``manifest.json`` listing them (:func:`write_manifest`), into a :func:`staged_folder`, which
+commits them into place as a whole only when all exist: journaled, with interrupts deferred,
+so that the folder holds one whole run at any moment (or a journal that the next run rolls
+forward). The manifest's presence, with matching checksums (:func:`verify_manifest`), marks a
+folder as holding one complete run; :func:`foreign_files` lists the files no manifest of
+ours accounts for.
 """
 
 from __future__ import annotations
@@ -23,14 +26,19 @@ import platform
 import secrets
 import shutil
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from importlib import metadata
 from pathlib import Path
+
+from ssprisk.runtime.processes import deferred_signals
 
 __all__ = [
     "atomic_path",
     "write_text",
     "staged_folder",
+    "recover",
+    "foreign_files",
+    "JOURNAL",
     "write_manifest",
     "read_manifest",
     "verify_manifest",
@@ -108,14 +116,35 @@ def _versions() -> dict[str, str | None]:
     return out
 
 
+#: The commit journal of a staged folder (see :func:`staged_folder`).
+JOURNAL = ".ssprisk-commit.json"
+_STAGE = ".staging-"
+
+#: Called with each file name right after :func:`staged_folder` moves it into place (None: no
+#: call). A hook for tests that interrupt a commit in the middle of its moves.
+commit_hook: Callable[[str], None] | None = None
+
+
 @contextlib.contextmanager
 def staged_folder(folder: Path | str) -> Iterator[Path]:
-    """Yield a hidden staging folder inside ``folder``; on success move its files into ``folder``.
+    """Yield a hidden staging folder inside ``folder``; on success commit its files into ``folder``.
 
-    A run writes all its outputs into the staging folder; only when the block ends without an
-    exception is each file moved over its final name with :func:`os.replace` (milliseconds for
-    all of them), and the staging folder is removed. An exception or an interrupt while
-    computing removes the staging folder and leaves every file of a previous run untouched.
+    A run writes all its outputs, its manifest included, into the staging folder. When the
+    block ends without an exception they are *committed*: a journal (:data:`JOURNAL`) naming
+    the staged files and the previous run's files to remove is written atomically, then each
+    file is moved over its final name with :func:`os.replace` (the manifest last, the old one
+    removed first), the previous run's other files are removed, and the staging folder and
+    the journal go. ``SIGINT`` and ``SIGTERM`` are deferred across the commit
+    (:func:`ssprisk.runtime.processes.deferred_signals`): an interrupt there arrives once the
+    folder holds the whole new run.
+
+    **At any moment the folder holds one whole run, or a journal that settles it.** An
+    exception or an interrupt before the commit removes the staging folder and leaves every
+    file of the previous run untouched. A ``SIGKILL`` before the journal exists leaves an
+    orphan staging folder, which the next :func:`recover` (called on entry here) removes: the
+    previous run stands. A ``SIGKILL`` after it leaves the journal, and the next
+    :func:`recover` rolls the commit forward: the staged files are all there (the journal is
+    written only after the block), so the new run is completed.
 
     Examples
     --------
@@ -127,17 +156,99 @@ def staged_folder(folder: Path | str) -> Iterator[Path]:
     ['a.txt']
     """
     folder = Path(folder)
-    stage = folder / f".staging-{secrets.token_hex(4)}"
+    recover(folder)
+    stage = folder / f"{_STAGE}{os.getpid()}-{secrets.token_hex(4)}"
     stage.mkdir(parents=True)
     try:
         yield stage
-        for src in sorted(stage.rglob("*")):
-            if src.is_file():
-                dst = folder / src.relative_to(stage)
-                dst.parent.mkdir(parents=True, exist_ok=True)
-                os.replace(src, dst)
+        _commit(folder, stage)
     finally:
-        shutil.rmtree(stage, ignore_errors=True)
+        if _journal(folder) is None:  # a journal left by a failed commit keeps its stage for recover
+            shutil.rmtree(stage, ignore_errors=True)
+
+
+def _journal(folder: Path) -> dict | None:
+    try:
+        return json.loads((folder / JOURNAL).read_text(encoding="utf-8"))
+    except (FileNotFoundError, NotADirectoryError, json.JSONDecodeError, UnicodeDecodeError):
+        return None
+
+
+def _commit(folder: Path, stage: Path) -> None:
+    """Journal the moves of ``stage``'s files into ``folder``, then make them (see staged_folder)."""
+    names = sorted(str(p.relative_to(stage)) for p in stage.rglob("*") if p.is_file())
+    old = read_manifest(folder)
+    remove = sorted(set(old["files"] if old else ()) - set(names))
+    with deferred_signals():
+        write_text(folder / JOURNAL, json.dumps({"stage": stage.name, "files": names, "remove": remove}, indent=1))
+        _roll_forward(folder, _journal(folder))
+
+
+def _roll_forward(folder: Path, doc: dict) -> None:
+    """Make the journaled moves that are not yet made, then drop the stage and the journal (idempotent)."""
+    stage = folder / doc["stage"]
+    files = [n for n in doc["files"] if n != MANIFEST] + [n for n in doc["files"] if n == MANIFEST]
+    if (stage / MANIFEST).is_file():  # the new manifest not yet in place: the old one must not outlive the move
+        (folder / MANIFEST).unlink(missing_ok=True)
+    for name in files:
+        src = stage / name
+        if src.is_file():
+            dst = folder / name
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(src, dst)
+            if commit_hook is not None:
+                commit_hook(name)
+    for name in doc["remove"]:
+        (folder / name).unlink(missing_ok=True)
+    shutil.rmtree(stage, ignore_errors=True)
+    (folder / JOURNAL).unlink(missing_ok=True)
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
+
+
+def recover(folder: Path | str) -> None:
+    """Settle what an earlier run killed in ``folder`` left: roll a journaled commit forward,
+    and remove staging folders whose process is gone and leftover temporary journals.
+
+    A staging folder of a process still running (a concurrent run) is left alone.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        return
+    with deferred_signals():
+        doc = _journal(folder)
+        if doc is not None:
+            _roll_forward(folder, doc)
+        for tmp in folder.glob(f".{Path(JOURNAL).stem}.*.tmp.json"):
+            tmp.unlink(missing_ok=True)
+        for stage in folder.glob(f"{_STAGE}*"):
+            pid = stage.name[len(_STAGE) :].partition("-")[0]
+            if stage.is_dir() and not (pid.isdigit() and int(pid) != os.getpid() and _pid_alive(int(pid))):
+                shutil.rmtree(stage, ignore_errors=True)
+
+
+def foreign_files(folder: Path | str) -> list[str]:
+    """The files in ``folder`` (recursively, relative names, sorted) that are not of ssprisk's
+    making: neither listed by its manifest nor the manifest, the journal or a staging folder.
+
+    Call :func:`recover` first, so that an interrupted commit is settled."""
+    folder = Path(folder)
+    doc = read_manifest(folder)
+    ours = {MANIFEST, JOURNAL, *(doc["files"] if doc else ())}
+    out = []
+    for p in folder.rglob("*"):
+        rel = p.relative_to(folder)
+        if p.is_file() and str(rel) not in ours and not rel.parts[0].startswith(_STAGE):
+            out.append(str(rel))
+    return sorted(out)
 
 
 def write_manifest(folder: Path | str, names, *, command=None, seeds=None, timings=None) -> Path:

@@ -25,7 +25,7 @@ import threading
 import time
 from collections.abc import Iterator
 
-__all__ = ["WATCH_INTERVAL", "die_with_parent", "deferred_signals"]
+__all__ = ["WATCH_INTERVAL", "Terminated", "die_with_parent", "deferred_signals", "sigterm_raises"]
 
 #: Seconds between two checks of the parent's pid in a worker (where the kernel cannot do it).
 WATCH_INTERVAL = 1.0
@@ -108,3 +108,27 @@ def deferred_signals() -> Iterator[None]:
             signal.signal(sig, old)
         for sig in dict.fromkeys(caught):
             signal.raise_signal(sig)
+
+
+class Terminated(KeyboardInterrupt):
+    """``SIGTERM`` as an exception (:func:`sigterm_raises`): cleanup runs as for Ctrl-C."""
+
+
+def _raise_terminated(num, frame):
+    raise Terminated("SIGTERM")
+
+
+@contextlib.contextmanager
+def sigterm_raises() -> Iterator[None]:
+    """Within the block, ``SIGTERM`` raises :class:`Terminated` (where its action is the default:
+    the process would otherwise end without running ``finally`` blocks, leaving a staging
+    folder behind). A handler set by the caller is kept; threads other than the main one run
+    the block as is."""
+    if threading.current_thread() is not threading.main_thread() or signal.getsignal(signal.SIGTERM) != signal.SIG_DFL:
+        yield
+        return
+    signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
