@@ -10,10 +10,12 @@ everything below it.
 from __future__ import annotations
 
 from ssprisk.dcp.program import FORMULATIONS, DCProgram
-from ssprisk.model.mdp import SSP
+from ssprisk.dcp.reduce import check_init, cost_scale, on_finite_part, rescaled
+from ssprisk.model.mdp import SSP, check_ssp
 from ssprisk.risk import RiskMeasure, as_measure
 from ssprisk.solvers.settings import DCPSettings
 from ssprisk.solvers.solution import Solution
+from ssprisk.wellposed import finite_certificate
 
 __all__ = ["DCProgram", "build_dcp", "solve_dcp", "FORMULATIONS"]
 
@@ -33,7 +35,9 @@ def solve_dcp(ssp: SSP, risk: RiskMeasure | str, *, settings: DCPSettings | None
     """Solve Proposition 3's program with cvxpy (risk-neutral LP) or dccp (CVaR, EVaR).
 
     See :func:`ssprisk.dcp._program.solve_dcp` for the options and the statuses; ``risk``
-    may be a spec such as ``"cvar:0.3"``.
+    may be a spec such as ``"cvar:0.3"``. Models whose infinite values the start cannot
+    reach are solved on their finite part, and costs far from 1 on a copy scaled by a power
+    of two (:mod:`ssprisk.dcp.reduce`).
 
     Examples
     --------
@@ -46,4 +50,20 @@ def solve_dcp(ssp: SSP, risk: RiskMeasure | str, *, settings: DCPSettings | None
     """
     from ssprisk.dcp import _program  # cvxpy and dccp load here, on first use
 
-    return _program.solve_dcp(ssp, as_measure(risk), settings=settings, **options)
+    risk = as_measure(risk)
+    s = DCPSettings.build(settings, **options)
+    check_ssp(ssp)
+    check_init(ssp, s.init)  # before building anything
+    cert = finite_certificate(ssp, risk)
+    if not cert.finite and cert.start_finite:  # infinite values only where the start never goes
+        return on_finite_part(ssp, risk, s, cert, _solve_given)
+    n = cost_scale(ssp)
+    if n:  # costs far from 1: solve a scaled copy (positive homogeneity)
+        return rescaled(ssp, risk, s, n, _solve_given)
+    return _program.solve_dcp(ssp, risk, settings=s)
+
+
+def _solve_given(ssp: SSP, risk: RiskMeasure, s: DCPSettings) -> Solution:
+    from ssprisk.dcp import _program  # cvxpy and dccp load here, on first use
+
+    return _program.solve_dcp(ssp, risk, settings=s)

@@ -69,7 +69,6 @@ default 0.005 makes the first subproblem run to the bounds).
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import itertools
 import time
 import warnings
@@ -83,6 +82,7 @@ from dccp.problem import DCCP
 from dccp.utils import DCCPSettings, NonDCCPError
 
 from ssprisk.dcp.program import FORMULATIONS, DCProgram
+from ssprisk.dcp.reduce import check_init
 from ssprisk.errors import IllPosedError, SolverError
 from ssprisk.model.mdp import SSP
 from ssprisk.operators.bellman import argmin_keep, q_values, sup_residual
@@ -95,7 +95,6 @@ from ssprisk.solvers.methods import policy_iteration
 from ssprisk.solvers.settings import DCPSettings
 from ssprisk.solvers.solution import Solution, SolverStats
 from ssprisk.status import OPTIMAL, OPTIMAL_INACCURATE, UNBOUNDED, from_cvxpy
-from ssprisk.wellposed.certificate import finite_certificate, finite_part
 
 __all__ = ["RiskTransition", "build_dcp", "solve_dcp"]
 
@@ -387,33 +386,9 @@ def _start_point(ssp: SSP, init) -> np.ndarray:
     return init
 
 
-def _on_finite_part(ssp: SSP, risk: RiskMeasure, s: DCPSettings, cert) -> Solution:
-    """The DCP of the finite states alone (:func:`ssprisk.wellposed.finite_part`), expanded back:
-    infinite values the start cannot reach leave the program without a finite optimum, and
-    change no finite value."""
-    sub, states = finite_part(ssp, cert)
-    init = s.init if isinstance(s.init, str) else np.asarray(s.init, dtype=np.float64)[states]
-    sol = solve_dcp(sub, risk, settings=dataclasses.replace(s, init=init))
-    J = np.full(ssp.n_states, np.inf)
-    J[states] = sol.J
-    policy = np.zeros(ssp.n_states, dtype=np.int64)
-    policy[states] = sol.policy
-    message = sol.message + cert.unreachable_note()
-    return dataclasses.replace(sol, J=J, policy=policy, start=ssp.start, message=message, certificate=cert)
-
-
-def _check_init(ssp: SSP, init):
-    if isinstance(init, str):
-        return init
-    init = np.asarray(init, dtype=np.float64)  # a warm start, e.g. a previous solution
-    if init.shape != (ssp.n_states,) or not np.all(np.isfinite(init)) or np.any(init < 0):
-        raise ValueError(f"init must be a finite nonnegative array of shape ({ssp.n_states},)")
-    return init
-
-
 def _run_dccp(prog: DCProgram, ssp: SSP, s: DCPSettings, solver: str) -> tuple[str, int]:
     """The convex-concave procedure on a built DC program; returns (cvxpy status, iterations)."""
-    J0 = _start_point(ssp, _check_init(ssp, s.init))
+    J0 = _start_point(ssp, check_init(ssp, s.init))
     if prog.zeta is not None:
         # EVaR: zeta = 1 makes J~ = J; CVaR: a threshold inside the values' range.
         prog.zeta.value = np.array([1.0 if isinstance(prog.risk, EVaR) else float(np.median(J0))])
@@ -435,10 +410,14 @@ def _run_dccp(prog: DCProgram, ssp: SSP, s: DCPSettings, solver: str) -> tuple[s
             with dccp_progress(int(s.max_iter), s.progress):
                 engine()
     except NonDCCPError as exc:
+        why = (
+            "the exponentials of the scaled values underflow, which changes the gradient's sparsity; a smaller "
+            "box (upper=..., zeta_bounds=...) can help"
+            if s.formulation == "paper" and isinstance(prog.risk, EVaR)
+            else "its damped linearization found no valid point: try another init or solver"
+        )
         raise SolverError(
-            f"dccp failed to linearize the program ({exc}). For the paper's EVaR formulation this "
-            "happens when the exponentials of the scaled values underflow, which changes the gradient's "
-            "sparsity; a smaller box (upper=..., zeta_bounds=...) can help."
+            f"dccp failed to linearize the {s.formulation!r} {prog.risk.name} program ({exc}); {why}."
         ) from exc
     except cp.error.SolverError as exc:
         raise SolverError(
@@ -500,10 +479,7 @@ def solve_dcp(ssp: SSP, risk: RiskMeasure, *, settings: DCPSettings | None = Non
         When the values are infinite.
     """
     s = DCPSettings.build(settings, **options)
-    _check_init(ssp, s.init)  # before building the program
-    cert = finite_certificate(ssp, risk)
-    if not cert.finite and cert.start_finite:
-        return _on_finite_part(ssp, risk, s, cert)
+    check_init(ssp, s.init)  # before building the program
     t0 = time.perf_counter()
     opts = {"upper": s.upper, "zeta_bounds": s.zeta_bounds, "solver": s.solver, "evar_backend": s.evar_backend}
     try:

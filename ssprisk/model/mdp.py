@@ -382,6 +382,12 @@ class SSP(AtomViews):
         return self._step_cost(np.min) if self._has_tcost else self._cost
 
     @cached_property
+    def step_cost_max(self) -> np.ndarray:
+        """The largest cost of a step of each pair, shape (S, A): ``cost`` plus the largest
+        outcome cost among the pair's possible successors."""
+        return self._step_cost(np.max) if self._has_tcost else self._cost
+
+    @cached_property
     def step_cost_min_nongoal(self) -> np.ndarray:
         """Like :attr:`step_cost_min`, over the outcomes that do not enter the goal, shape (S, A)
         (``inf`` where every outcome enters it): a step that ends the run may be free."""

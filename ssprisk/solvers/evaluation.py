@@ -165,6 +165,7 @@ class SolveContext:
         with np.errstate(over="ignore", invalid="ignore"):  # overflowing values are detected by the callers
             TJ, q = policy_step(self.ssp, self.risk, np.where(self.finite, J, 0.0), policy, with_q=with_q, warm=warm)
         self.warm[rows, policy] = warm
+        TJ[np.isnan(TJ)] = np.inf  # inf - inf of an overflow (values and costs are >= 0: no other NaN)
         TJ[~self.finite] = 0.0
         return TJ, q
 

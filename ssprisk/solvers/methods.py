@@ -65,6 +65,7 @@ def _bellman(ctx: SolveContext, J: np.ndarray, current: np.ndarray | None = None
     Jw = np.where(ctx.finite, J, 0.0)
     with np.errstate(over="ignore", invalid="ignore"):  # overflowing values are detected by the callers
         Q = q_values(ctx.ssp, ctx.risk, Jw, allowed=ctx.allowed, screen=True, current=current, warm=ctx.warm)
+    Q[np.isnan(Q)] = np.inf  # inf - inf of an overflow (values and costs are >= 0: no other NaN)
     Q[~ctx.finite] = 0.0
     pol = argmin_keep(Q, current)
     return Q[np.arange(Q.shape[0]), pol], pol
