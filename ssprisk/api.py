@@ -12,6 +12,7 @@ from typing import NamedTuple
 from ssprisk.dcp import solve_dcp
 from ssprisk.model.mdp import SSP
 from ssprisk.risk import RiskMeasure, parse_risk
+from ssprisk.solvers.collapse import solve_collapsed
 from ssprisk.solvers.methods import newton, policy_iteration, value_iteration
 from ssprisk.solvers.settings import BaseSettings, DCPSettings, NewtonSettings, PISettings, VISettings
 from ssprisk.solvers.solution import Solution
@@ -46,7 +47,12 @@ def solve(ssp: SSP, risk: RiskMeasure | str, *, method: str = "newton", **option
     (:class:`~ssprisk.IllPosedError`, or status ``"ill_posed"``), and zero-cost improper
     policies never win. Every method returns these values; status ``"optimal"`` means
     *certified*: :math:`|J - J^*| \\le \\mathrm{tol} \\cdot J` by the a-posteriori bound of
-    :func:`ssprisk.solvers.certification.certify` (``Solution.stats.error_bound``).
+    :func:`ssprisk.solvers.certification.certify` (``Solution.stats.error_bound``). Zero-cost
+    end components (zero-cost actions that can cycle forever) are collapsed first and the
+    quotient solved, which is what makes such models certifiable
+    (:mod:`ssprisk.solvers.collapse`; the method functions themselves, such as
+    :func:`ssprisk.newton`, solve the model as given). Infinite values at states the start
+    cannot reach are listed (``Solution.infinite_states``) and do not make the solve fail.
 
     Parameters
     ----------
@@ -95,4 +101,5 @@ def solve(ssp: SSP, risk: RiskMeasure | str, *, method: str = "newton", **option
         s = m.settings.build(settings, **options)
     except TypeError as exc:
         raise TypeError(f"solve(method={method!r}): {exc}") from None
-    return m.solver(ssp, risk, settings=s)
+    collapsed = solve_collapsed(ssp, risk, m.solver, s)  # zero-cost end components (None: there are none)
+    return collapsed if collapsed is not None else m.solver(ssp, risk, settings=s)

@@ -57,12 +57,12 @@ def test_the_fallback_runs_with_its_own_budget_and_is_recorded():
 def test_every_hand_over_is_listed():
     """VI on a zero-cost cycle hands over to PI; PI on the frozen lake with resets under EVaR_0.7
     (values beyond double precision at the default start) hands over to Newton."""
-    ssp = zero_cost_cycle()
+    ssp = zero_cost_cycle()  # as given: solve() would collapse the cycle first
     with pytest.warns(ssprisk.ConvergenceWarning):
-        vi = solve(ssp, Expectation(), method="vi", on_failure="return")
+        vi = ssprisk.value_iteration(ssp, Expectation(), on_failure="return")
     assert vi.stats.methods == ("vi", "pi") and np.allclose(vi.J, [1, 1, 1, 0])
     with pytest.warns(ssprisk.ConvergenceWarning):
-        alone = solve(ssp, Expectation(), method="vi", on_failure="return", fallback=None)
+        alone = ssprisk.value_iteration(ssp, Expectation(), on_failure="return", fallback=None)
     assert alone.stats.methods == ("vi",) and not alone.converged and "fallback=None" in alone.message
     lake = frozen_lake()
     pi = solve(lake, "evar:0.7", method="pi", on_failure="return")

@@ -94,16 +94,24 @@ def zero_cost_cycle() -> SSP:
 
 
 @pytest.mark.parametrize("risk", [Expectation(), CVaR(0.3)], ids=lambda r: r.name)
-def test_zero_cost_cycle_all_methods_give_the_proper_value_and_say_it_is_uncertified(risk):
+def test_zero_cost_cycle_all_methods_give_the_proper_value_and_solve_certifies_it(risk):
     ssp = zero_cost_cycle()
     for method in METHODS:
-        with pytest.raises(ssprisk.ConvergenceError, match="zero-cost actions form cycles"):
-            with pytest.warns(ssprisk.ConvergenceWarning):
-                solve(ssp, risk, method=method)
-        with pytest.warns(ssprisk.ConvergenceWarning, match="several solutions"):
-            sol = solve(ssp, risk, method=method, on_failure="return")
-        np.testing.assert_allclose(sol.J, [1.0, 1.0, 1.0, 0.0])  # the best proper policy, not 0
-        assert sol.status == status.OPTIMAL_INACCURATE and "positive cost" in sol.message
+        # as given, the cycle leaves the Bellman equation many solutions and the bound nothing to work with
+        fn = {"vi": ssprisk.value_iteration, "pi": ssprisk.policy_iteration, "newton": ssprisk.newton,
+              "dcp": ssprisk.solve_dcp}[method]  # fmt: skip
+        if method != "dcp":
+            with pytest.raises(ssprisk.ConvergenceError, match="zero-cost actions form cycles"):
+                with pytest.warns(ssprisk.ConvergenceWarning):
+                    fn(ssp, risk)
+            with pytest.warns(ssprisk.ConvergenceWarning, match="several solutions"):
+                sol = fn(ssp, risk, on_failure="return")
+            np.testing.assert_allclose(sol.J, [1.0, 1.0, 1.0, 0.0])  # the best proper policy, not 0
+            assert sol.status == status.OPTIMAL_INACCURATE and "positive cost" in sol.message
+        # solve collapses the cycle (ssprisk.solvers.collapse): the same values, certified
+        sol = solve(ssp, risk, method=method)
+        np.testing.assert_allclose(sol.J, [1.0, 1.0, 1.0, 0.0], rtol=1e-9)
+        assert sol.status == status.OPTIMAL and sol.policy[0] == 1  # exit at state 0, at cost 1
 
 
 def test_zero_cost_self_loop_beside_a_cost_one_exit():
@@ -294,7 +302,7 @@ def test_longest_run_is_the_longest_path_through_the_pairs(S, A, K, cyclic, seed
 @pytest.mark.filterwarnings("ignore:states .* can avoid the goal forever using zero-cost actions")
 def test_a_free_cycle_that_can_last_forever_gets_no_free_run_bound():
     # the trap is found before any iteration: the reason names the cycles, the values are still right
-    sol = solve(zero_cost_cycle(), Expectation(), on_failure="return")
+    sol = ssprisk.newton(zero_cost_cycle(), Expectation(), on_failure="return")  # as given, not collapsed
     assert sol.status == status.OPTIMAL_INACCURATE and sol.stats.error_bound >= 1.0
     assert "zero-cost actions form cycles" in sol.message
 

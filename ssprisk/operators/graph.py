@@ -11,7 +11,8 @@ One routine each, used by every layer above:
 * :func:`shortest_path_policy`: the greedy policy of the deterministic shortest-path
   distances (Dijkstra), the solvers' starting policy;
 * :func:`usable_actions`: the pairs a robustly proper policy can use;
-* :func:`zero_cost_trap`: the states that zero-cost actions can keep off the goal forever;
+* :func:`zero_cost_trap`: the states that zero-cost actions can keep off the goal forever,
+  and :func:`zero_cost_components`: their maximal end components;
 * :func:`longest_run`: the longest path through a set of pairs (the free-step depth of the
   certificate's bound).
 """
@@ -41,6 +42,8 @@ __all__ = [
     "start_reach",
     "visited",
     "usable_actions",
+    "zero_cost_components",
+    "zero_cost_pairs",
     "zero_cost_trap",
 ]
 
@@ -144,8 +147,11 @@ def _gather(indptr: np.ndarray, data: np.ndarray, rows: np.ndarray) -> np.ndarra
     return data[segment_positions(starts, indptr[rows + 1] - starts)]
 
 
-def attractor(ssp: SSP, escape, *, mode: str, allowed: np.ndarray | None = None) -> Attractor:
-    """The backward attractor of the goal for a pair test ``escape`` (one routine for all of them).
+def attractor(
+    ssp: SSP, escape, *, mode: str, allowed: np.ndarray | None = None, target: np.ndarray | None = None
+) -> Attractor:
+    """The backward attractor of the goal (or of the states ``target``, a bool mask of shape (S,))
+    for a pair test ``escape`` (one routine for all of them).
 
     ``escape(pairs, in_set)`` returns, for flat pair indices ``s*A + a``, a pair
     ``(ok, score)`` of arrays: ``ok`` where the pair counts as reaching ``in_set`` (a boolean
@@ -159,7 +165,7 @@ def attractor(ssp: SSP, escape, *, mode: str, allowed: np.ndarray | None = None)
         raise ValueError(f"mode must be 'all' or 'some', got {mode!r}")
     allowed = ssp.available if allowed is None else allowed & ssp.available
     indptr, rev = ssp.reverse_pairs
-    in_set = ssp.is_goal.copy()
+    in_set = (ssp.is_goal if target is None else target).copy()
     layer_of = np.full(S, -1, dtype=np.int64)
     layer_of[in_set] = 0
     policy = np.full(S, -1, dtype=np.int64)
@@ -370,6 +376,18 @@ def shortest_path_policy(ssp: SSP, allowed: np.ndarray | None = None) -> np.ndar
     return np.where(np.isfinite(look[np.arange(S), pol]) & np.isfinite(d), pol, -1)
 
 
+def zero_cost_pairs(ssp: SSP, allowed: np.ndarray | None = None) -> np.ndarray:
+    """The (allowed) non-goal pairs whose every possible outcome costs 0, bool of shape (S, A)."""
+    zero = (ssp.cost == 0) & ~ssp.is_goal[:, None]
+    if allowed is not None:
+        zero &= allowed
+    if ssp.has_outcome_costs:  # free only if every possible outcome is free
+        pairs = np.flatnonzero(zero)
+        for slots, _, probT, tcT in ssp.pair_atoms(pairs, outcome_costs=True):
+            zero.ravel()[pairs[slots]] = np.all((tcT == 0) | (probT <= 0), axis=0)
+    return zero
+
+
 def zero_cost_trap(ssp: SSP, allowed: np.ndarray | None = None) -> np.ndarray:
     """Non-goal states from which zero-cost actions can keep the process off the goal forever.
 
@@ -378,13 +396,7 @@ def zero_cost_trap(ssp: SSP, allowed: np.ndarray | None = None) -> np.ndarray:
     and for those whose zero-cost pairs form no cycle (:func:`longest_run`, linear in their
     transitions; T lies within the states where it is infinite).
     """
-    zero = (ssp.cost == 0) & ~ssp.is_goal[:, None]
-    if allowed is not None:
-        zero &= allowed
-    if ssp.has_outcome_costs:  # free only if every possible outcome is free
-        pairs = np.flatnonzero(zero)
-        for slots, _, probT, tcT in ssp.pair_atoms(pairs, outcome_costs=True):
-            zero.ravel()[pairs[slots]] = np.all((tcT == 0) | (probT <= 0), axis=0)
+    zero = zero_cost_pairs(ssp, allowed)
     if not zero.any():
         return np.empty(0, dtype=np.int64)
     T = zero.any(axis=1) & np.isinf(longest_run(ssp, zero))
@@ -399,6 +411,64 @@ def zero_cost_trap(ssp: SSP, allowed: np.ndarray | None = None) -> np.ndarray:
             break
         T = new
     return np.flatnonzero(T)
+
+
+def zero_cost_components(ssp: SSP, allowed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    r"""The maximal end components of the zero-cost (allowed) pairs.
+
+    An end component is a set :math:`C` of states with a nonempty set of pairs at each, whose
+    supports lie in :math:`C`, such that the graph of these pairs on :math:`C` is strongly
+    connected. The maximal ones are disjoint and found by the classical refinement: within the
+    states that can keep off the goal for free (:func:`zero_cost_trap`), alternately split
+    into strongly connected components and drop the pairs that can leave their component,
+    until nothing changes (at most :math:`S` rounds, usually two).
+
+    Returns
+    -------
+    component : ndarray of int, shape (S,)
+        The component of each state, numbered 0, 1, ... in order of their smallest state;
+        -1 outside every component.
+    internal : ndarray of bool, shape (S, A)
+        The pairs of the components (zero cost, support within their own component).
+    """
+    import scipy.sparse.csgraph as csgraph  # on first use: import ssprisk stays fast
+
+    S, A = ssp.n_states, ssp.n_actions
+    comp = np.full(S, -1, dtype=np.int64)
+    inside = np.zeros((S, A), dtype=bool)
+    T = np.zeros(S, dtype=bool)
+    T[zero_cost_trap(ssp, allowed)] = True
+    if not T.any():
+        return comp, inside
+    keep = zero_cost_pairs(ssp, allowed) & T[:, None]
+    label = np.where(T, 0, -1)
+    while True:
+        pairs = np.flatnonzero(keep)
+        succ, prob = ssp.pair_rows(pairs)
+        s_of = np.broadcast_to((pairs // A)[:, None], succ.shape)
+        # a pair stays only if every successor is in its state's current component
+        stays = np.all((label[succ] == label[s_of]) | (prob <= 0), axis=1)
+        new_keep = np.zeros(S * A, dtype=bool)
+        new_keep[pairs[stays]] = True
+        new_keep = new_keep.reshape(S, A)
+        T = T & new_keep.any(axis=1)
+        new_keep &= T[:, None]
+        live = new_keep.ravel()[pairs] & stays
+        src, dst = s_of[live][prob[live] > 0], succ[live][prob[live] > 0]
+        graph = sp.csr_array((np.ones(src.size, dtype=np.int8), (src, dst)), shape=(S, S))
+        _, scc = csgraph.connected_components(graph, directed=True, connection="strong")
+        new_label = np.where(T, scc, -1)
+        if np.array_equal(new_keep, keep) and np.array_equal(new_label, label):
+            break
+        keep, label = new_keep, new_label
+    if T.any():
+        first = np.full(S, S, dtype=np.int64)
+        np.minimum.at(first, label[T], np.flatnonzero(T))  # each component named by its smallest state
+        reps = np.unique(first[label[T]])
+        rank = np.full(S + 1, -1, dtype=np.int64)
+        rank[reps] = np.arange(reps.size)
+        comp[T] = rank[first[label[T]]]
+    return comp, keep
 
 
 def longest_run(ssp: SSP, pairs: np.ndarray) -> np.ndarray:

@@ -291,8 +291,10 @@ def _free_run_bound(ctx: SolveContext, Jh, policy, rho: float, e: float, optimiz
 
 _FREE_CYCLES = "zero-cost actions form cycles, and the expected length of a run of them could not be bounded"
 # the free-run depth of models whose free pairs form cycles: value iteration of the max
-# problem, then an inflated iterate is checked to be a super-solution
-_RUN_ITER = 500
+# problem, whose inflated iterate is checked to be a super-solution every _RUN_CHECK sweeps
+# (slowly mixing free cycles, such as firewire's, need a few thousand sweeps)
+_RUN_ITER = 20_000
+_RUN_CHECK = 200
 _RUN_INFLATE = 1e-3
 
 
@@ -302,8 +304,9 @@ def _free_run(ctx: SolveContext, free: np.ndarray) -> np.ndarray | None:
 
     Free pairs without cycles: :func:`ssprisk.operators.graph.longest_run`, exact for the support.
     With cycles (a free step that may repeat, finite only in expectation): value iteration
-    of :math:`g \leftarrow \max_a (1 + \rho_{s,a}(c + g))` over the free pairs from 0, then
-    the inflated iterate :math:`(1 + \delta) g + \delta` is kept if it is a super-solution.
+    of :math:`g \leftarrow \max_a (1 + \rho_{s,a}(c + g))` over the free pairs from 0, whose
+    inflated iterate :math:`(1 + \delta) g + \delta` is kept as soon as it is a super-solution
+    (checked every ``_RUN_CHECK`` sweeps, up to ``_RUN_ITER``).
     """
     key = ("free_run", np.packbits(free).tobytes())  # the mask itself: an exact key
     if key not in ctx.memo:
@@ -325,16 +328,19 @@ def _iterated_run(ctx: SolveContext, free: np.ndarray) -> np.ndarray | None:
         return np.where(has, 1.0 + np.where(free, Q, -np.inf).max(axis=1), 0.0)
 
     g = np.zeros(ssp.n_states)
-    for _ in range(_RUN_ITER):
+    for it in range(1, _RUN_ITER + 1):
         new = step(g)
         if not np.all(np.isfinite(new)):
             return None
         done = float((new - g).max()) <= 1e-9 * max(1.0, float(new.max()))
         g = new
-        if done:
-            break
-    cand = np.where(has, (1.0 + _RUN_INFLATE) * g + _RUN_INFLATE, 0.0)
-    return cand if np.all(step(cand) <= cand) else None
+        if done or it % _RUN_CHECK == 0:
+            cand = np.where(has, (1.0 + _RUN_INFLATE) * g + _RUN_INFLATE, 0.0)
+            if np.all(step(cand) <= cand):
+                return cand
+            if done:
+                return None
+    return None
 
 
 def _robustly_proper(ctx: SolveContext, policy: np.ndarray) -> bool:
