@@ -309,18 +309,18 @@ def test_a_free_cycle_that_can_last_forever_gets_no_free_run_bound():
 
 # ----------------------------------------------------------------------------- tiny exits, huge values
 @pytest.mark.parametrize("p", [1e-9, 1e-12])
-def test_tiny_exit_probability_is_finite_with_an_honest_bound(p):
-    """Decided on structure: an exit of probability 1e-12 makes E finite (1e12), never 'infinite'."""
+def test_tiny_exit_probability_is_finite_and_certified_beyond_float64_round_off(p):
+    """Decided on structure: an exit of probability 1e-12 makes E finite (1e12), never 'infinite'.
+    Certified at the default tol: the residuals in difference form do not carry the values'
+    round-off (it used to be certified to 4.4e-7 and 4.4e-4 only)."""
     ssp = one_exit(p)
-    exact = 1 / (1 - ssp.prob[0, 0, ssp.succ[0, 0] == 0][0])  # the stored model's closed form
+    exit_p = ssp.prob[0, 0, ssp.succ[0, 0] == 1][0]
     assert ssprisk.robust_certificate(ssp, Expectation()).finite
     for method in ("newton", "pi"):
-        with pytest.raises(ssprisk.ConvergenceError, match="not certified") as exc:
-            solve(ssp, Expectation(), method=method)  # 1e-8 cannot be certified at this horizon
-        bound = exc.value.solution.stats.error_bound
-        assert 1e-8 < bound < 1e-2
-        sol = solve(ssp, Expectation(), method=method, tol=1e-2)  # ... a looser tol can
-        assert sol.converged and abs(sol.value_at() - exact) <= sol.stats.error_bound * sol.value_at()
+        sol = solve(ssp, Expectation(), method=method)  # raises unless certified to 1e-8
+        assert sol.status == status.OPTIMAL and sol.stats.error_bound <= 1e-14
+        # the row as an exact distribution (mass defect on the state itself): 1 / exit_p, not 1 / (1 - stay_p)
+        assert sol.value_at() == pytest.approx(1 / exit_p, rel=1e-15)
     with pytest.raises(ssprisk.ConvergenceError, match="did not reach"):
         solve(ssp, Expectation(), method="vi", max_iter=1000)  # VI cannot converge: it says so
 
@@ -341,13 +341,15 @@ def test_astronomically_large_but_finite_values(eps, expected):
         assert sol.converged and sol.value_at() == pytest.approx(expected, rel=1e-8)
 
 
-def test_nearly_improper_chain_is_certified_only_as_far_as_double_precision_allows():
-    exact = 1 / (1 - 0.5 / (0.5 + 1e-9))
-    with pytest.raises(ssprisk.ConvergenceError, match="not certified"):
-        solve(one_exit(0.5), CVaR(0.5 + 1e-9))
-    sol = solve(one_exit(0.5), CVaR(0.5 + 1e-9), on_failure="return")
-    assert sol.status == status.OPTIMAL_INACCURATE and sol.stats.worst_case_horizon > 1e8
-    assert abs(sol.value_at() - exact) <= sol.stats.error_bound * sol.value_at()
+def test_a_nearly_improper_chain_is_certified_against_its_rational_value():
+    from fractions import Fraction
+
+    eps = 0.5 + 1e-9
+    exact = float(Fraction(eps) / (Fraction(eps) - Fraction(1, 2)))  # J = 1 / (1 - 0.5 / eps), exactly
+    sol = solve(one_exit(0.5), CVaR(eps))  # certified to 1e-8 (it used to raise)
+    assert sol.status == status.OPTIMAL and sol.stats.worst_case_horizon > 1e8
+    assert abs(sol.value_at() - exact) <= max(sol.stats.error_bound, 1e-16) * sol.value_at()
+    assert sol.value_at() == pytest.approx(exact, rel=1e-15)
 
 
 def success_run(k: int, q: float) -> SSP:
@@ -360,17 +362,19 @@ def success_run(k: int, q: float) -> SSP:
     return SSP.from_dense(P, np.r_[np.ones(k), 0.0][:, None], goal=k, start=0)
 
 
-@pytest.mark.parametrize(("k", "expected_status"), [(5, status.OPTIMAL_INACCURATE), (8, status.OVERFLOW),
+@pytest.mark.parametrize(("k", "expected_status"), [(5, status.OPTIMAL), (8, status.OPTIMAL),
                                                     (12, status.OVERFLOW)])  # fmt: skip
-def test_evaluating_a_nearly_improper_policy_stops_at_the_round_off_floor(k, expected_status):
-    """Values of 1e10, 1e16 and 1e24 steps: the evaluation cannot reach the certified target, and
-    says so after a few steps (it used to solve the same system 200 times)."""
+def test_evaluating_a_nearly_improper_policy_is_refined_until_the_horizon_forbids(k, expected_status):
+    """Values of 1e10, 1e16 and 1e24 steps: the first two are certified by the refinement (they
+    used to be 'optimal_inaccurate' and 'overflow'); at 1e24 expected steps the worst-case
+    chain is beyond what float64 resolves at all, and the evaluation says so after a few steps."""
     ssp, q = success_run(k, 0.01), 0.01
     exact = (1 - q**k) / ((1 - q) * q**k)
     ev = ssprisk.evaluate_policy(ssp, Expectation(), np.zeros(k + 1, int), on_failure="return")
     assert ev.status == expected_status and ev.n_iter <= 5
-    if expected_status == status.OPTIMAL_INACCURATE:
-        assert abs(ev.value_at() - exact) <= ev.stats.error_bound * ev.value_at()
+    if expected_status == status.OPTIMAL:
+        # within the bound (plus the closed form's own float64 round-off)
+        assert abs(ev.value_at() - exact) <= (ev.stats.error_bound + 1e-14) * ev.value_at()
 
 
 def test_a_starting_policy_beyond_double_precision_is_named_and_newton_starts_below():

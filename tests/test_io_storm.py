@@ -82,10 +82,14 @@ def test_variable_action_sets_are_respected():
 
 def test_consensus_k16_certified_or_honest(tmp_path):
     """The consensus protocol (coin2, K=16; 2,064 states): E = 3072 exactly; nested CVaR_0.7 is
-    3.6140072415952812e13 (checked in rational arithmetic), beyond what 1e-8 can certify, so the
-    answer is 'optimal_inaccurate' with a bound that contains it; EVaR_0.7's worst-case chain is
-    so nearly improper (about 1e17 expected steps) that its worst-case systems are singular to
-    working precision: no value is certified, and the status says so ('overflow' or 'max_iter')."""
+    3.6140072415952812e13 (the value computed in rational arithmetic in an earlier check; a
+    40-digit evaluation of the policy returned here, with the measure's eps = fl(0.7), gives
+    3.61400724159530525e13 and no improving action, 6.7e-15 above it). Beyond what float64
+    residuals certify: the refined certification (residuals in difference form and
+    double-double) certifies Newton's answer to 1e-8; policy iteration ends within 1e-6 of the
+    value too, honestly bounded. EVaR_0.7's worst-case chain is so nearly improper (about 1e17
+    expected steps) that its worst-case systems are singular to working precision: no value is
+    certified, and the status says so ('overflow' or 'max_iter')."""
     src = Path(files.prism_mdp_coin_2_2).read_text().replace("const int K=2;", "const int K=16;")
     path = tmp_path / "coin2-16.nm"
     path.write_text(src)
@@ -94,12 +98,13 @@ def test_consensus_k16_certified_or_honest(tmp_path):
     e = solve(ssp, Expectation())
     assert e.converged and e.value_at() == pytest.approx(3072.0, rel=1e-10)
     exact = 3.6140072415952812e13
+    newton = solve(ssp, CVaR(0.7))  # certified, or this raises
+    assert newton.status == status.OPTIMAL and newton.stats.error_bound <= 1e-8
     for method in ("newton", "pi"):
-        with pytest.raises(ssprisk.ConvergenceError, match="not certified"):
-            solve(ssp, CVaR(0.7), method=method)
         c = solve(ssp, CVaR(0.7), method=method, on_failure="return")
-        assert c.status == status.OPTIMAL_INACCURATE
-        assert abs(c.value_at() - exact) <= c.stats.error_bound * c.value_at()
+        assert abs(c.value_at() - exact) <= 1e-6 * exact  # the issue's target (it was 5.8e-4 off)
+        # within its bound, allowing the reference's own 6.7e-15
+        assert abs(c.value_at() - exact) <= (c.stats.error_bound + 1e-14) * c.value_at()
         ev = solve(ssp, EVaR(0.7), method=method, on_failure="return")
         assert ev.status in (status.OVERFLOW, status.MAX_ITER) and not ev.converged
         assert ev.value_at() >= e.value_at()
@@ -158,13 +163,14 @@ def test_consensus_coin4_policy_iteration_stops_when_improvements_gain_nothing()
     """coin4 with K=4 (43,136 states) under CVaR_0.7: values of 1.55e7. Policy improvements
     end up flipping between policies whose values agree to 4e-10 relative (the evaluations'
     accuracy) and used to run all 200 improvements into 'max_iter' (about 12 s). Now the
-    iteration stops, and certification gives 'optimal_inaccurate' with a bound. The bound is
-    checked against Newton's answer (an independent run) and the robust certificate's bound."""
+    iteration stops, and the refined certification (residuals in difference form) certifies
+    the answer. It is checked against Newton's answer (an independent run) and the robust
+    certificate's bound."""
     ssp = from_prism(Path(__file__).parent / "data" / "consensus_coin4.nm", constants="K=4", target="finished")
     assert ssp.n_states == 43136
     sols = {m: solve(ssp, CVaR(0.7), method=m, on_failure="return") for m in ("pi", "newton")}
     for sol in sols.values():
-        assert sol.status == status.OPTIMAL_INACCURATE and sol.stats.error_bound < 1e-2
+        assert sol.status == status.OPTIMAL and sol.stats.error_bound <= 1e-8
     pi, nt = sols["pi"], sols["newton"]
     assert pi.n_iter < 50 and "improvements below tol" in pi.message
     gap = np.abs(pi.J - nt.J)[~ssp.is_goal]

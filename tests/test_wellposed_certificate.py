@@ -300,17 +300,15 @@ def test_the_evaluation_bound_certifies_a_free_loop():
 @pytest.mark.parametrize("delta", [1e-6, 1e-14])
 def test_near_the_limit_of_double_precision_the_smaller_bound_is_taken(delta):
     """CVaR_eps with eps just above the self-loop's 0.5: J* = 1 / (1 - 0.5 / eps), up to 1e14.
-    At 1e14 round-off lets the evaluation certify only a few percent, and the tau-step bound
-    (tight on this example) is the smaller one."""
+    The evaluation is certified beyond float64's round-off (residuals in difference form and
+    double-double), so even at 1e14 it is tight and no larger than the tau-step bound (tight
+    on this example too)."""
     ssp, risk = one_state_example(), CVaR(0.5 * (1 + delta))
     exact = risk.eps / (risk.eps - 0.5)  # eps - 0.5 is exact in floating point (Sterbenz)
     c = robust_certificate(ssp, risk)
     tau = robust_certificate(ssp, risk, method="tau").bound
-    assert exact * (1 - 1e-9) <= c.bound <= exact * 1.001
-    if delta > 1e-9:
-        assert c.bound_method == "evaluation"
-    else:
-        assert c.bound_method == "tau" and c.bound == tau
+    assert exact * (1 - 1e-9) <= c.bound <= exact * (1 + 1e-9)
+    assert c.bound_method == "evaluation" and c.bound <= tau * (1 + 1e-9)
 
 
 def test_without_an_evaluation_the_tau_bound_is_used(monkeypatch):

@@ -20,6 +20,7 @@ import numpy as np
 
 from ssprisk.model.mdp import SSP, check_ssp, width_buckets, worth_bucketing
 from ssprisk.risk import RiskMeasure, check_risk
+from ssprisk.risk.compensated import SPLIT_LIMIT, dd_add, two_sum
 
 __all__ = [
     "SCREEN_MIN_PAIRS",
@@ -39,6 +40,7 @@ __all__ = [
     "policy_operator",
     "sup_residual",
     "bellman_residual",
+    "residuals",
 ]
 
 #: Relative tolerance of :func:`argmin_keep`'s tie rule (a few units of round-off).
@@ -396,6 +398,61 @@ def policy_operator(ssp: SSP, risk: RiskMeasure, J, policy) -> np.ndarray:
     """Apply :math:`\\mathfrak D_\\mu` for a stationary policy ``policy`` of shape (n_states,)."""
     J = check_values(ssp, J)
     return policy_step(ssp, check_risk(risk), J, ssp.check_policy(policy))[0]
+
+
+def residuals(ssp: SSP, risk: RiskMeasure, J: np.ndarray, *, policy: np.ndarray | None = None, lo=None):
+    r"""Bellman residuals in difference form, :math:`r(s, a) = c(s, a) + \sigma_{s,a}(J - J(s))`,
+    with a bound on their round-off: ``(R, err)``, shape (S, A), or (S,) for ``policy``'s pairs;
+    :math:`|R - r| \le \mathrm{err}` for the ``J`` and the rows as stored.
+
+    By translation invariance :math:`r = (\mathfrak D_a J)(s) - J(s)`. Computed as written, the
+    large values cancel before the measure sees them: the differences :math:`J(s') - J(s)` are
+    formed exactly, as double-doubles (:mod:`ssprisk.risk.compensated`), the measure's
+    :meth:`~ssprisk.RiskMeasure.precise_kernel` evaluates them and the cost is added before
+    the one final rounding, so that the error is :math:`\epsilon_{\mathrm{mach}} |r|` plus
+    the kernel's (for E, CVaR, the mean-semideviation and the worst case of order
+    :math:`K\epsilon_{\mathrm{mach}}^2 \sum_k w_k |d_k|`), instead of
+    :math:`K\epsilon_{\mathrm{mach}} \max J` for :math:`\mathfrak D J - J` computed directly. For an exit of probability
+    :math:`10^{-12}` (:math:`J = 10^{12}`) this is :math:`10^{-15}` instead of :math:`10^{-4}`;
+    for coin2 with K = 16 under CVaR_0.7 (values of :math:`3.6 \cdot 10^{13}` next to values
+    near 0) :math:`10^{-15}` instead of :math:`10^{-2}`.
+
+    *Convention.* Each row is taken as an exact distribution: its mass defect :math:`1 -
+    \sum_k p_k` (a few :math:`\epsilon_{\mathrm{mach}}` as stored) is held by the state itself.
+    Exact arithmetic would need the rows to sum to 1 exactly, which float64 rows rarely do; on
+    long horizons the two conventions differ by about the defect times the horizon, and this
+    one is the model's exact probabilities rounded once (a rational PRISM model's, say).
+
+    Goal rows give 0; ``J`` must be finite (the callers set the infinite states' values to 0;
+    no allowed pair leads there). ``lo`` (shape (S,)) makes the values the double-doubles
+    ``J + lo``: a float64 value is itself only within half an ulp, which at :math:`10^{13}` is
+    a residual of :math:`10^{-3}`.
+    """
+    A, S = ssp.n_actions, ssp.n_states
+    pairs = np.arange(S) * A + policy if policy is not None else np.arange(S * A)
+    R, err = np.empty(pairs.size), np.empty(pairs.size)
+    c = ssp.cost.ravel()[pairs]
+    exact = float(np.abs(J).max(initial=0.0)) < SPLIT_LIMIT  # double-double needs room to split
+    for slots, succT, probT, tcT in ssp.pair_atoms(pairs, outcome_costs=True):
+        own = pairs[slots] // A
+        dT = two_sum(J[succT], -np.broadcast_to(J[own], succT.shape))  # the differences exactly, as double-doubles
+        if lo is not None:
+            dT = dd_add(dT, (lo[succT] - lo[own], np.zeros(succT.shape)))
+        if tcT is not None:
+            dT = dd_add(dT, (tcT, np.zeros_like(tcT)))
+        if exact:
+            value, e = risk.precise_kernel(dT, probT)
+            r = dd_add(value, (c[slots], np.zeros_like(c[slots])))
+            R[slots] = r[0] + r[1]
+            err[slots] = e + np.finfo(float).eps * (np.abs(R[slots]) + np.abs(r[1]))  # the final rounding
+        else:
+            v = dT[0] + dT[1]
+            R[slots] = c[slots] + risk.value_kernel(v, probT)[0]
+            err[slots] = 4 * probT.shape[0] * np.finfo(float).eps * (np.abs(c[slots]) + risk.rounding_scale(v, probT))
+    goal = ssp.is_goal[pairs // A]
+    R[goal], err[goal] = 0.0, 0.0
+    shape = (S,) if policy is not None else (S, A)
+    return R.reshape(shape), err.reshape(shape)
 
 
 def sup_residual(J: np.ndarray, TJ: np.ndarray, mask: np.ndarray) -> float:

@@ -121,6 +121,9 @@ def format_parameter(x: float) -> str:
     return short if float(short) == x else repr(float(x))
 
 
+_EPS = np.finfo(float).eps
+
+
 class RiskMeasure(ABC):
     """A one-step coherent risk measure: the public, validated API and the solver hooks.
 
@@ -216,6 +219,35 @@ class RiskMeasure(ABC):
         """
         val, _, warm = self.worst_case_kernel(np.moveaxis(vT, 0, -1), np.moveaxis(pT, 0, -1), warm)
         return val, warm
+
+    def rounding_scale(self, vT: np.ndarray, pT: np.ndarray) -> np.ndarray:
+        r"""A scale :math:`\sigma \ge 0` of the round-off of :meth:`value_kernel` (atoms first,
+        shapes (K, ...) -> (...)): its float64 value is within :math:`4 K \epsilon_{\text{mach}}
+        \sigma` of the exact :math:`\rho_p(v)`, for the ``v`` and ``p`` as stored.
+
+        The certificate's residuals in difference form need it
+        (:func:`ssprisk.operators.bellman.residuals`). Default: :math:`\max_k |v_k|` over the
+        positive atoms, which bounds every weighted sum of ``v`` with weights in the simplex; a
+        measure whose maximizer puts little weight on large atoms overrides it (the expectation:
+        :math:`\sum_k p_k |v_k|`).
+        """
+        return np.where(pT > 0, np.abs(vT), 0.0).max(axis=0)
+
+    def precise_kernel(self, dT: tuple[np.ndarray, np.ndarray], pT: np.ndarray) -> tuple[tuple, np.ndarray]:
+        r"""``((hi, lo), err)``: :math:`\rho_p(d)` of values given in double-double, ``d = hi +
+        lo`` (atoms first, each of shape (K, ...); :mod:`ssprisk.risk.compensated`), as a
+        double-double, with an absolute bound ``err`` (shape (...)) on its error.
+
+        The certificate's residuals beyond float64 use it. Default: :meth:`value_kernel` of
+        ``hi + lo`` with the error :math:`4K\epsilon_{\mathrm{mach}}` times its
+        :meth:`rounding_scale` (no gain); the expectation, CVaR, the mean-semideviation and the
+        worst case evaluate in double-double, with an error of order
+        :math:`K\epsilon_{\mathrm{mach}}^2 \sum_k w_k |d_k|`.
+        """
+        v = dT[0] + dT[1]
+        K = pT.shape[0]
+        val = self.value_kernel(v, pT)[0]
+        return (val, np.zeros_like(val)), 4 * K * _EPS * self.rounding_scale(v, pT)
 
     def bounds_kernel(self, vT: np.ndarray, pT: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         """Cheap lower and upper bounds on the value (atoms first, shapes (K, ...) -> (...)), or None.

@@ -18,11 +18,13 @@ from __future__ import annotations
 import numpy as np
 
 from .base import RiskMeasure, check_level, check_number, format_parameter
+from .compensated import dd_add, dd_div, dd_dot, dd_scale, dd_sub
 
 __all__ = ["Expectation", "CVaR", "WorstCase", "MeanSemideviation"]
 
 # CVaR values use a sorting network up to this many atoms, argsort beyond.
 _NETWORK_MAX_ATOMS = 8
+_EPS = np.finfo(float).eps
 
 
 def _support_max(v: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -37,6 +39,12 @@ class Expectation(RiskMeasure):
 
     def value_kernel(self, vT, pT, warm=None):
         return np.einsum("k...,k...->...", vT, pT), None  # no (K, ...) temporary
+
+    def rounding_scale(self, vT, pT):
+        return np.einsum("k...,k...->...", np.abs(vT), pT)  # a sum of products, each within eps
+
+    def precise_kernel(self, dT, pT):
+        return dd_dot(pT, dT), 4 * pT.shape[0] * _EPS**2 * np.einsum("k...,k...->...", np.abs(dT[0]), pT)
 
     def confines(self, mass, all_in, any_in):
         return np.asarray(all_in)  # P(B) = 1
@@ -106,6 +114,41 @@ class CVaR(RiskMeasure):
             before += pk
         return total / self.eps, None
 
+    def rounding_scale(self, vT, pT):
+        # the filled atoms carry weight p/eps, exact up to eps; only the atom where the fill
+        # stops carries a weight eps - P(above), whose absolute error is up to K eps
+        vs, ps = _sorted_descending(vT, pT)
+        K = len(vs)
+        slop = K * np.finfo(float).eps
+        before, out = np.zeros(vT.shape[1:]), np.zeros(vT.shape[1:])
+        for vk, pk in zip(vs, ps, strict=True):
+            out += np.minimum(pk / self.eps, 1.0) * np.abs(vk)
+            edge = (before <= self.eps + slop) & (before + pk >= self.eps - slop) & (pk > 0)
+            out = np.where(edge, out + np.abs(vk) / self.eps, out)
+            before = before + pk
+        return out
+
+    def precise_kernel(self, dT, pT):
+        if self.eps == 1.0:
+            return Expectation().precise_kernel(dT, pT)
+        # Rockafellar-Uryasev: CVaR(d) = min over atoms t of t + E[(d - t)_+] / eps, each term in
+        # double-double (no weight eps - P(above) whose rounding would multiply a large atom)
+        K = pT.shape[0]
+        best = (np.full(pT.shape[1:], np.inf), np.zeros(pT.shape[1:]))
+        size = np.zeros(pT.shape[1:])
+        for j in range(K):
+            t = (dT[0][j], dT[1][j])
+            acc = (np.zeros_like(size), np.zeros_like(size))
+            for k in range(K):
+                diff = dd_sub((dT[0][k], dT[1][k]), t)
+                up = (diff[0] > 0) | ((diff[0] == 0) & (diff[1] > 0))
+                acc = dd_add(acc, dd_scale((np.where(up, diff[0], 0.0), np.where(up, diff[1], 0.0)), pT[k]))
+            val = dd_add(t, dd_div(acc, self.eps))
+            better = (pT[j] > 0) & ((val[0] < best[0]) | ((val[0] == best[0]) & (val[1] < best[1])))
+            best = (np.where(better, val[0], best[0]), np.where(better, val[1], best[1]))
+            size = np.where(better, np.abs(t[0]) + np.abs(acc[0]) / self.eps, size)
+        return best, 8 * K * _EPS**2 * size
+
     def worst_case_kernel(self, v, p, warm=None):
         if self.eps == 1.0:
             return np.einsum("...k,...k->...", v, p), np.array(p, copy=True), None
@@ -163,6 +206,13 @@ class WorstCase(RiskMeasure):
     def confines(self, mass, all_in, any_in):
         return np.asarray(any_in)  # any atom of B can take all the mass
 
+    def precise_kernel(self, dT, pT):
+        # the largest atom, exactly: by its high part, then its low part
+        hi = np.where(pT > 0, dT[0], -np.inf)
+        top = hi.max(axis=0)
+        lo = np.where(hi == top, dT[1], -np.inf).max(axis=0)
+        return (top, lo), np.zeros_like(top)
+
     def worst_case_kernel(self, v, p, warm=None):
         vmax = _support_max(v, p)
         at_max = (p > 0) & (v == vmax[..., None])
@@ -198,6 +248,19 @@ class MeanSemideviation(RiskMeasure):
     def confines(self, mass, all_in, any_in):
         # rho(1_B) = m + kappa m (1 - m) with m = P(B), which is 1 iff m = 1
         return np.asarray(all_in)
+
+    def rounding_scale(self, vT, pT):
+        return (1.0 + 2.0 * self.kappa) * np.einsum("k...,k...->...", np.abs(vT), pT)  # weights <= (1 + kappa) p
+
+    def precise_kernel(self, dT, pT):
+        m = dd_dot(pT, dT)
+        dev = (np.zeros_like(m[0]), np.zeros_like(m[0]))
+        for k in range(pT.shape[0]):
+            diff = dd_sub((dT[0][k], dT[1][k]), m)
+            up = (diff[0] > 0) | ((diff[0] == 0) & (diff[1] > 0))
+            dev = dd_add(dev, dd_scale((np.where(up, diff[0], 0.0), np.where(up, diff[1], 0.0)), pT[k]))
+        value = dd_add(m, dd_scale(dev, np.full_like(m[0], self.kappa)))
+        return value, 8 * pT.shape[0] * _EPS**2 * self.rounding_scale(dT[0], pT)
 
     def worst_case_kernel(self, v, p, warm=None):
         m = np.einsum("...k,...k->...", v, p)

@@ -20,7 +20,14 @@ from ssprisk.model.mdp import SSP, check_ssp
 from ssprisk.operators.bellman import block_edges, check_values, policy_rows, q_values
 from ssprisk.operators.graph import attractor, edge_reachers, longest_run, risk_escape, zero_cost_trap
 from ssprisk.risk import Expectation, RiskMeasure, as_measure, check_risk
-from ssprisk.solvers.evaluation import IterationRecord, SolveContext, evaluate, ill_posed_solution, make_context
+from ssprisk.solvers.evaluation import (
+    IterationRecord,
+    SolveContext,
+    evaluate,
+    ill_posed_solution,
+    make_context,
+)
+from ssprisk.solvers.refinement import precise_residual_bounds, refine
 from ssprisk.solvers.settings import EvaluateSettings
 from ssprisk.solvers.solution import Solution, SolverStats
 from ssprisk.status import (
@@ -72,6 +79,9 @@ class ErrorBound:
     beyond_precision : bool
         Whether the bound is void because the values are beyond what double precision
         resolves (what the remedy of an uncertified answer depends on).
+    refined : bool
+        Whether it comes from the refined values and the residuals in difference form (see
+        :func:`certify`, "Beyond float64's round-off").
     """
 
     relative: float
@@ -81,6 +91,7 @@ class ErrorBound:
     reason: str = ""
     scale: float = 0.0
     beyond_precision: bool = False
+    refined: bool = False
 
 
 def certify(
@@ -164,6 +175,18 @@ def certify(
     :math:`K \epsilon_{\text{mach}} \max_s \hat J(s)`, so values beyond what float64 resolves
     get a bound of order one or no bound at all.
 
+    **Beyond float64's round-off.** When that bound misses ``tol``, the value is refined
+    (:func:`ssprisk.solvers.refinement.refine`: Newton steps on the residual in difference form,
+    :math:`c + \sigma(J - J(s))`, whose round-off scales with the differences of the values
+    rather than with the values) and both residuals are computed in that form, each enlarged
+    by its own round-off (:func:`ssprisk.operators.bellman.residuals`). Then :math:`\rho` and
+    :math:`e` are of the order of :math:`\epsilon_{\text{mach}}` times the costs and the
+    value differences, and the bound of the order of :math:`\epsilon_{\text{mach}}` times
+    the horizon times that ratio: a chain that exits with probability :math:`10^{-12}` is
+    certified to :math:`10^{-15}`. What remains uncertifiable is a model whose neighbouring
+    values themselves differ by :math:`\epsilon_{\text{mach}}^{-1}` times the costs. Only
+    answers the first bound does not certify pay for this.
+
     Returns
     -------
     J : ndarray of shape (S,) or None
@@ -194,28 +217,44 @@ def certify(
     if not np.all(np.isfinite(rec.J[unk])):
         void = ErrorBound(np.inf, np.inf, np.inf, 0.0, "the values overflow double precision", beyond_precision=True)
         return rec.J, policy, void
-    return rec.J, *_bound_at(ctx, rec.J, policy, c_mu, optimize)
+    greedy, bound = _bound_at(ctx, rec.J, policy, c_mu, optimize)
+    if tol is not None and bound.relative > tol:  # round-off may be what limits it: refine, look closer
+        hi, lo = refine(ctx, rec.J, policy)
+        closer_policy, closer = _bound_at(ctx, hi, policy, c_mu, optimize, lo=lo)
+        J = hi + lo  # rounded once: half an ulp more
+        closer = dataclasses.replace(closer, relative=closer.relative + np.finfo(float).eps, refined=True)
+        if closer.relative < bound.relative:
+            return J, closer_policy, closer
+    return rec.J, greedy, bound
 
 
-def _bound_at(ctx: SolveContext, Jh: np.ndarray, policy: np.ndarray, c_mu: float, optimize: bool):
-    """(policy, ErrorBound) of :func:`certify` at the value ``Jh`` of ``policy``."""
+def _residual_bounds(ctx: SolveContext, Jh: np.ndarray, policy: np.ndarray, optimize: bool):
+    """(e, rho, policy): the residuals of :func:`certify`, each enlarged by the round-off of one
+    operator evaluation (K eps max J), and the greedy policy where it gains more than that."""
     ssp, unk = ctx.ssp, ctx.unknown
     slack = ssp.n_successors * np.finfo(float).eps * float(np.abs(Jh[unk]).max())
-    evaluated = policy  # e belongs to this policy; optimize may replace `policy` by the greedy one
     TJmu, _ = ctx.policy_step(Jh, policy, with_q=False)
     e = max(0.0, float((TJmu - Jh)[unk].max())) + slack
-    if optimize:
-        Q = q_values(ssp, ctx.risk, Jh, allowed=ctx.allowed, screen=True, current=policy, warm=ctx.warm)
-        TJ = Q.min(axis=1)  # the exact minimum, not argmin_keep's tie rule: the bound needs D J itself
-        rho = max(0.0, float((Jh - TJ)[unk].max())) + slack
-        c_min = ctx.c_min
-        # the greedy policy where it gains more than round-off, the evaluated one elsewhere
-        with np.errstate(invalid="ignore"):  # inf - inf on the infinite states
-            gain = np.where(unk, Q[np.arange(ssp.n_states), policy] - TJ, 0.0)
-        policy = np.where(gain > 2 * slack, np.argmin(Q, axis=1), policy)
+    if not optimize:
+        return e, max(0.0, float((Jh - TJmu)[unk].max())) + slack, policy
+    Q = q_values(ssp, ctx.risk, Jh, allowed=ctx.allowed, screen=True, current=policy, warm=ctx.warm)
+    TJ = Q.min(axis=1)  # the exact minimum, not argmin_keep's tie rule: the bound needs D J itself
+    rho = max(0.0, float((Jh - TJ)[unk].max())) + slack
+    # the greedy policy where it gains more than round-off, the evaluated one elsewhere
+    with np.errstate(invalid="ignore"):  # inf - inf on the infinite states
+        gain = np.where(unk, Q[np.arange(ssp.n_states), policy] - TJ, 0.0)
+    return e, rho, np.where(gain > 2 * slack, np.argmin(Q, axis=1), policy)
+
+
+def _bound_at(ctx: SolveContext, Jh: np.ndarray, policy: np.ndarray, c_mu: float, optimize: bool, lo=False):
+    """(policy, ErrorBound) of :func:`certify` at the value ``Jh`` of ``policy`` (``lo``, the low
+    parts of double-double values, or None: from the residuals in difference form)."""
+    evaluated = policy  # e belongs to this policy; optimize may replace `policy` by the greedy one
+    if lo is False:
+        e, rho, policy = _residual_bounds(ctx, Jh, policy, optimize)
     else:
-        rho = max(0.0, float((Jh - TJmu)[unk].max())) + slack
-        c_min = c_mu
+        e, rho, policy = precise_residual_bounds(ctx, Jh, policy, optimize, lo)
+    c_min = ctx.c_min if optimize else c_mu
     if c_min > 0 and c_mu > 0:
         lower = rho / (c_min + rho)
         upper = e / (c_mu - e) if e < c_mu else np.inf
@@ -291,11 +330,14 @@ def _free_run_bound(ctx: SolveContext, Jh, policy, rho: float, e: float, optimiz
 
 _FREE_CYCLES = "zero-cost actions form cycles, and the expected length of a run of them could not be bounded"
 # the free-run depth of models whose free pairs form cycles: value iteration of the max
-# problem, whose inflated iterate is checked to be a super-solution every _RUN_CHECK sweeps
-# (slowly mixing free cycles, such as firewire's, need a few thousand sweeps)
-_RUN_ITER = 20_000
-_RUN_CHECK = 200
+# problem, with a candidate every _RUN_CHECK sweeps: the iterate plus its geometric tail
+# (slowly mixing free cycles, such as firewire's, converge only after thousands of sweeps),
+# inflated, kept if it is a super-solution
+_RUN_ITER = 500
+_RUN_CHECK = 50
 _RUN_INFLATE = 1e-3
+# beyond _RUN_ITER sweeps (up to _RUN_MAX) only while the increment halves every _RUN_ITER / 2
+_RUN_MAX = 3000
 
 
 def _free_run(ctx: SolveContext, free: np.ndarray) -> np.ndarray | None:
@@ -304,9 +346,12 @@ def _free_run(ctx: SolveContext, free: np.ndarray) -> np.ndarray | None:
 
     Free pairs without cycles: :func:`ssprisk.operators.graph.longest_run`, exact for the support.
     With cycles (a free step that may repeat, finite only in expectation): value iteration
-    of :math:`g \leftarrow \max_a (1 + \rho_{s,a}(c + g))` over the free pairs from 0, whose
-    inflated iterate :math:`(1 + \delta) g + \delta` is kept as soon as it is a super-solution
-    (checked every ``_RUN_CHECK`` sweeps, up to ``_RUN_ITER``).
+    of :math:`g \leftarrow \max_a (1 + \rho_{s,a}(c + g))` over the free pairs from 0; every
+    ``_RUN_CHECK`` sweeps (up to ``_RUN_ITER``, then up to ``_RUN_MAX`` while the increment
+    halves every ``_RUN_ITER / 2`` sweeps) the iterate plus its geometric tail
+    :math:`\Delta r/(1 - r)` (:math:`\Delta` the last increment, :math:`r` its measured rate),
+    inflated to :math:`(1 + \delta) g + \delta`, is kept as soon as it is a super-solution,
+    which the check proves whatever the extrapolation.
     """
     key = ("free_run", np.packbits(free).tobytes())  # the mask itself: an exact key
     if key not in ctx.memo:
@@ -328,18 +373,30 @@ def _iterated_run(ctx: SolveContext, free: np.ndarray) -> np.ndarray | None:
         return np.where(has, 1.0 + np.where(free, Q, -np.inf).max(axis=1), 0.0)
 
     g = np.zeros(ssp.n_states)
-    for it in range(1, _RUN_ITER + 1):
+    last = None  # the largest increment at the previous check
+    half = _RUN_ITER // 2
+    ref = np.inf  # the largest increment half a _RUN_ITER ago
+    for it in range(1, _RUN_MAX + 1):
         new = step(g)
         if not np.all(np.isfinite(new)):
             return None
-        done = float((new - g).max()) <= 1e-9 * max(1.0, float(new.max()))
+        delta = float((new - g).max())
+        done = delta <= 1e-9 * max(1.0, float(new.max()))
         g = new
         if done or it % _RUN_CHECK == 0:
-            cand = np.where(has, (1.0 + _RUN_INFLATE) * g + _RUN_INFLATE, 0.0)
+            # the increments shrink like r^k: what is left is about delta r / (1 - r), state by state at most
+            r = (delta / last) ** (1.0 / _RUN_CHECK) if last and 0 < delta < last else 0.0
+            tail = delta * r / (1.0 - r) if r < 1.0 else 0.0
+            cand = np.where(has, (1.0 + _RUN_INFLATE) * (g + tail) + _RUN_INFLATE, 0.0)
             if np.all(step(cand) <= cand):
                 return cand
             if done:
-                return None
+                return None  # converged, and still no super-solution
+            last = delta
+        if it % half == 0:
+            if it >= _RUN_ITER and delta > 0.5 * ref:
+                return None  # converging too slowly to be worth it (or not at all)
+            ref = delta
     return None
 
 

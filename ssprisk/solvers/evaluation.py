@@ -261,14 +261,21 @@ def make_context(
 
 
 def worst_case_solve(
-    ctx: SolveContext, policy: np.ndarray, q: list, x0: np.ndarray | None = None, rtol: float = 1e-13
+    ctx: SolveContext,
+    policy: np.ndarray,
+    q: list,
+    x0: np.ndarray | None = None,
+    rtol: float = 1e-13,
+    rhs: np.ndarray | None = None,
 ) -> SystemSolve:
     r"""Solve :math:`(I - Q) J = c_\mu` on the unknown states; Q puts ``q`` on the policy's successors
     (the blocks of :func:`ssprisk.operators.bellman.policy_rows` with ``q`` as their probabilities, as
     :func:`ssprisk.operators.bellman.policy_step` returns them).
 
     ``x0`` (shape (S,)) warm-starts an iterative backend, which stops at the relative
-    residual ``rtol`` (see :meth:`ssprisk.operators.linalg.AbsorbingSolver.solve`). Returns the
+    residual ``rtol`` (see :meth:`ssprisk.operators.linalg.AbsorbingSolver.solve`). With
+    ``rhs`` (shape (S,)) it solves :math:`(I - Q)\,\delta = \mathrm{rhs}` instead: a
+    correction, which may be negative (the iterative refinement of the certificate). Returns the
     values with :attr:`SystemOutcome.SOLVED`, or no values and the outcome that prevented them:
     an improper kernel (some state cannot reach the goal), a singular system, one float64
     cannot resolve, or an overflow.
@@ -292,7 +299,7 @@ def worst_case_solve(
         first = int(np.flatnonzero(bad)[0])
         msg = f"the worst-case kernel is improper: {int(bad.sum())} state(s) (e.g. {first}) cannot reach the goal"
         return SystemSolve(None, SystemOutcome.IMPROPER, msg)
-    b = ssp.cost[idx, policy[idx]] + qc[idx]
+    b = ssp.cost[idx, policy[idx]] + qc[idx] if rhs is None else rhs[idx]
     try:
         x = ctx.lin.solve(A, b, x0=None if x0 is None else x0[idx], rtol=rtol)
     except SingularSystemError as exc:  # singular to working precision
@@ -300,6 +307,10 @@ def worst_case_solve(
     if not np.all(np.isfinite(x)):
         msg = "overflow: the worst-case linear system's solution exceeds double precision"
         return SystemSolve(None, SystemOutcome.OVERFLOW, msg)
+    if rhs is not None:  # a correction: any sign
+        J = np.zeros(ssp.n_states)
+        J[idx] = x
+        return SystemSolve(J, SystemOutcome.SOLVED)
     if x.size and x.min() < -1e-3 * np.abs(x).max():
         # (I - Q)^-1 >= 0 and the costs are >= 0, so the exact solution is >= 0: negative entries
         # at the scale of the largest ones are no round-off but a system float64 cannot resolve

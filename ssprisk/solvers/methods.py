@@ -94,14 +94,20 @@ def _then(*runs: tuple[str, ...]) -> tuple[str, ...]:
     return tuple(out)
 
 
-def _pi_from(ctx: SolveContext, rec: IterationRecord, tol: float, budget: PIBudget, max_rounds: int = 3):
+def _pi_from(ctx: SolveContext, rec: IterationRecord, tol: float, budget: PIBudget, max_rounds: int = 6, refined=False):
     """Policy iteration from ``rec.policy`` (or the default start if its value is infinite),
     certified, and continued from the certification's greedy policy while that improves (at
-    most ``max_rounds`` rounds of certification).
+    most ``max_rounds`` rounds of certification). ``refined``: ``rec`` holds refined values
+    whose greedy policy gains less than float64 resolves in ``J`` itself (see
+    :func:`~ssprisk.solvers.certification.certify`); plain policy iteration would cycle among
+    such policies, so the rounds only certify.
 
     Returns (record, ErrorBound or None); the record's counts and methods include ``rec``'s.
     """
-    out = _pi_loop(ctx, rec.policy, tol, budget.max_iter, budget.eval_max_iter)
+    if refined:
+        out = rec
+    else:
+        out = _pi_loop(ctx, rec.policy, tol, budget.max_iter, budget.eval_max_iter)
     if out.J is None and out.status == ILL_POSED:
         out = _pi_loop(ctx, None, tol, budget.max_iter, budget.eval_max_iter)
     if out.J is None:
@@ -116,11 +122,14 @@ def _pi_from(ctx: SolveContext, rec: IterationRecord, tol: float, budget: PIBudg
                                   message=msg, inner=out.inner, broke_down=False,
                                   ran=_then(out.ran, nt.ran))  # fmt: skip
     bound = None
-    for _ in range(max_rounds):
+    for round_ in range(max_rounds):
         previous = out.policy
         out, bound = _certified(ctx, out, tol)
-        if bound is None or bound.relative <= tol or np.array_equal(out.policy, previous):
+        # the last round ends certified: the bound returned is always that of the values returned
+        if bound is None or bound.relative <= tol or np.array_equal(out.policy, previous) or round_ == max_rounds - 1:
             break
+        if bound.refined:  # gains below float64's resolution of J: certify the greedy policy itself
+            continue
         more = _pi_loop(ctx, out.policy, tol, budget.max_iter, budget.eval_max_iter)
         if more.J is None:
             break
@@ -384,7 +393,8 @@ def policy_iteration(ssp: SSP, risk: RiskMeasure | str, *, settings: PISettings 
         if bound is not None and bound.relative > s.tol and rec.status == OPTIMAL:
             # the certification found a better greedy policy: keep improving from it
             start = dataclasses.replace(rec, n_iter=0, residuals=[])
-            more, bound = _pi_from(ctx, start, s.tol, PIBudget(s.max_iter, s.eval_max_iter, newton_budget))
+            budget = PIBudget(s.max_iter, s.eval_max_iter, newton_budget)
+            more, bound = _pi_from(ctx, start, s.tol, budget, refined=bound.refined)
             rec = dataclasses.replace(
                 more, n_iter=rec.n_iter + more.n_iter, residuals=[*rec.residuals, *more.residuals]
             )
