@@ -88,11 +88,12 @@ def test_a_computed_certificate_is_reused():
 
 
 def test_warnings_point_at_the_callers_line():
-    # a zero-cost 2-cycle next to cost-1 exits: the zero-cost-trap warning
+    # a zero-cost 2-cycle next to cost-1 exits, solved as given (solve would collapse it): the
+    # zero-cost-trap warning
     succ = np.array([[[1], [2]], [[0], [2]], [[2], [2]]])
     ssp = ssprisk.SSP(succ, np.ones((3, 2, 1)), [[0.0, 1.0], [0.0, 1.0], [0.0, 0.0]], goal=2, start=0)
     with pytest.warns(ssprisk.ConvergenceWarning, match="zero-cost actions") as rec:
-        solve(ssp, CVaR(0.7), on_failure="return")
+        ssprisk.newton(ssp, CVaR(0.7), on_failure="return")
     assert rec[0].filename == __file__
 
 

@@ -307,8 +307,8 @@ def test_zero_cost_cycles_are_no_candidates(spec, expected):
     kind, eps = parse_static(spec)
     dist = sol.distribution  # the returned policy leaves the free cycle: its distribution exists
     assert (dist.cvar(eps) if kind == "cvar" else dist.var(eps)) == pytest.approx(expected, rel=1e-9)
-    # the levels' SSPs have zero-cost cycles, which the solvers do not certify yet (issue #29)
-    assert sol.status == "optimal_inaccurate"
+    # the levels' SSPs have zero-cost cycles, which solve collapses (ssprisk.solvers.collapse): certified
+    assert sol.status == "optimal"
 
 
 def test_simulate_rolls_out_a_budget_dependent_policy():
