@@ -28,7 +28,8 @@ residual :math:`\times` tilted horizon, free of :math:`e^{\beta V}`, for every :
 then :math:`U^* = TU^* \ge \min_a M_a U^* \ge \lambda^k x/\max x` wherever :math:`x > 0` (:math:`U^*
 \ge 1`), so :math:`U^* = \infty` there, and at every state all of whose usable actions reach such a
 state with positive probability. Zero-cost end components (a tight policy that never reaches the
-goal) leave the lower bound void (issue #29): the answer is then ``optimal_inaccurate``.
+goal) leave the lower bound void (the nested solvers collapse them, :mod:`ssprisk.solvers.collapse`;
+this bound does not yet): the answer is then ``optimal_inaccurate``.
 """
 
 from __future__ import annotations

@@ -166,7 +166,8 @@ def _result(model, beta, V, V_lo, policy, tol, evaluations, factor) -> ERMResult
     if status != OPTIMAL:
         msg += (
             "; the lower bound needs every near-optimal policy to reach the goal (a zero-cost cycle among them "
-            "leaves it void: issue #29) and the states left infinite proved so"
+            "leaves it void: the nested solvers collapse such cycles, this bound does not yet) and the states "
+            "left infinite proved so"
         )
     return ERMResult(beta, v0, lo, hi, V, policy, status, msg, evaluations)
 
