@@ -7,6 +7,7 @@ that lists the valid ones) and calls the solver.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import NamedTuple
 
 from ssprisk.dcp import solve_dcp
@@ -101,5 +102,9 @@ def solve(ssp: SSP, risk: RiskMeasure | str, *, method: str = "newton", **option
         s = m.settings.build(settings, **options)
     except TypeError as exc:
         raise TypeError(f"solve(method={method!r}): {exc}") from None
-    collapsed = solve_collapsed(ssp, risk, m.solver, s)  # zero-cost end components (None: there are none)
-    return collapsed if collapsed is not None else m.solver(ssp, risk, settings=s)
+    collapsed = solve_collapsed(ssp, risk, m.solver, s)  # zero-cost end components first
+    if isinstance(collapsed, Solution):
+        return collapsed
+    if collapsed is not None and getattr(s, "certificate", False) is None and s.check_wellposed:
+        s = dataclasses.replace(s, certificate=collapsed)  # computed already: not twice
+    return m.solver(ssp, risk, settings=s)

@@ -68,10 +68,16 @@ import numpy as np
 
 from ssprisk.errors import ConvergenceError
 from ssprisk.model.mdp import SSP
-from ssprisk.operators.graph import attractor, risk_escape, usable_actions, zero_cost_components, zero_cost_pairs
+from ssprisk.operators.graph import (
+    attractor,
+    risk_escape,
+    usable_actions,
+    zero_cost_components,
+    zero_cost_pairs,
+)
 from ssprisk.risk import RiskMeasure
 from ssprisk.solvers.solution import Solution
-from ssprisk.wellposed import finite_certificate
+from ssprisk.wellposed import RobustCertificate, finite_certificate
 
 __all__ = ["Quotient", "components_to_collapse", "quotient", "solve_collapsed"]
 
@@ -176,11 +182,13 @@ def _expand_policy(ssp: SSP, risk: RiskMeasure, Q: Quotient, q_policy: np.ndarra
     return policy, failed
 
 
-def solve_collapsed(ssp: SSP, risk: RiskMeasure, solver, settings) -> Solution | None:
+def solve_collapsed(ssp: SSP, risk: RiskMeasure, solver, settings) -> Solution | RobustCertificate | None:
     """``solver`` on the quotient of the zero-cost end components, expanded and certified for ``ssp``.
 
-    Returns None when there is nothing to collapse, or the start can reach an infinite value
-    (the caller solves ``ssp`` as it is, and reports that). Components where navigation to the
+    Returns the :class:`~ssprisk.Solution`; or, when there is nothing to collapse or the start
+    can reach an infinite value (the caller solves ``ssp`` as it is, and reports that), the
+    finiteness certificate it computed (for the caller's solve, which would compute it again),
+    or None when it computed none (no zero-cost pair). Components where navigation to the
     chosen exit fails under the envelope are left in the model, and the rest solved again (see
     the module docstring). With ``settings.on_failure="raise"`` an uncertified answer raises
     :class:`~ssprisk.ConvergenceError` holding the expanded solution.
@@ -188,8 +196,8 @@ def solve_collapsed(ssp: SSP, risk: RiskMeasure, solver, settings) -> Solution |
     if not zero_cost_pairs(ssp).any():  # positive costs (the rover, most models): nothing to look for
         return None
     cert, component, internal = components_to_collapse(ssp, risk)
-    if not cert.start_finite:
-        return None
+    if not cert.start_finite or component.max(initial=-1) < 0:
+        return cert
     quiet = dataclasses.replace(settings, on_failure="return")
     while component.max(initial=-1) >= 0:
         Q = quotient(ssp, component, internal)
@@ -197,7 +205,7 @@ def solve_collapsed(ssp: SSP, risk: RiskMeasure, solver, settings) -> Solution |
         policy, failed = _expand_policy(ssp, risk, Q, sol.policy)
         if failed.size == 0:
             if not _robustly_proper(ssp, risk, policy, cert.finite_states):
-                return None  # the quotient's policy was not robustly proper: no certificate carries over
+                return cert  # the quotient's policy was not robustly proper: no certificate carries over
             out = _expanded(ssp, Q, sol, policy, cert, settings)
             if settings.on_failure == "raise" and not out.converged and not out.ill_posed:
                 raise ConvergenceError(f"{out.method}: {out.message}", status=out.status, solution=out)
@@ -205,7 +213,7 @@ def solve_collapsed(ssp: SSP, risk: RiskMeasure, solver, settings) -> Solution |
         drop = np.isin(component, failed)  # not navigable: those stay as they are
         internal = internal & ~drop[:, None]
         component = _renumber(np.where(drop, -1, component))
-    return None
+    return cert
 
 
 def _robustly_proper(ssp: SSP, risk: RiskMeasure, policy: np.ndarray, finite: np.ndarray) -> bool:
