@@ -131,7 +131,10 @@ def test_a_users_file_without_a_manifest_is_refused_without_force(tmp_path, caps
 def test_a_staging_folder_of_a_running_process_is_left_alone(tmp_path):
     import os
 
-    mine = tmp_path / f".staging-{os.getppid()}-beef"  # a live process (this one's parent)
-    mine.mkdir()
+    parents = tmp_path / f".staging-{os.getppid()}-beef"  # a live process (this one's parent)
+    mine = tmp_path / f".staging-{os.getpid()}-cafe"  # this process's own (another thread's run)
+    gone = tmp_path / ".staging-999999999-dead"  # no such process
+    for d in (parents, mine, gone):
+        d.mkdir()
     recover(tmp_path)
-    assert mine.is_dir()
+    assert parents.is_dir() and mine.is_dir() and not gone.exists()

@@ -231,7 +231,7 @@ def recover(folder: Path | str) -> None:
             tmp.unlink(missing_ok=True)
         for stage in folder.glob(f"{_STAGE}*"):
             pid = stage.name[len(_STAGE) :].partition("-")[0]
-            if stage.is_dir() and not (pid.isdigit() and int(pid) != os.getpid() and _pid_alive(int(pid))):
+            if stage.is_dir() and not (pid.isdigit() and _pid_alive(int(pid))):  # this process's are alive too
                 shutil.rmtree(stage, ignore_errors=True)
 
 
