@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["SPLIT_LIMIT", "dd_add", "dd_div", "dd_dot", "dd_mul", "dd_scale", "dd_sub", "two_prod", "two_sum"]
+__all__ = ["SPLIT_LIMIT", "dd_add", "dd_div", "dd_dot", "dd_mul", "dd_pos", "dd_scale", "dd_sub", "two_prod", "two_sum"]
 
 _SPLITTER = 134217729.0  # 2^27 + 1
 #: Largest magnitude :func:`two_prod` splits without overflow.
@@ -90,3 +90,10 @@ def dd_dot(pT: np.ndarray, dT: tuple) -> tuple[np.ndarray, np.ndarray]:
     for k in range(pT.shape[0]):
         acc = dd_add(acc, dd_scale((dT[0][k], dT[1][k]), pT[k]))
     return acc
+
+
+def dd_pos(x: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """The positive part ``max(x, 0)`` of a double-double (its sign is the high part's, or the low
+    part's where the high part is 0)."""
+    up = (x[0] > 0) | ((x[0] == 0) & (x[1] > 0))
+    return np.where(up, x[0], 0.0), np.where(up, x[1], 0.0)

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from .base import RiskMeasure, check_level, check_number, format_parameter
-from .compensated import dd_add, dd_div, dd_dot, dd_scale, dd_sub
+from .compensated import dd_add, dd_div, dd_dot, dd_pos, dd_scale, dd_sub
 
 __all__ = ["Expectation", "CVaR", "WorstCase", "MeanSemideviation"]
 
@@ -119,7 +119,7 @@ class CVaR(RiskMeasure):
         # stops carries a weight eps - P(above), whose absolute error is up to K eps
         vs, ps = _sorted_descending(vT, pT)
         K = len(vs)
-        slop = K * np.finfo(float).eps
+        slop = K * _EPS
         before, out = np.zeros(vT.shape[1:]), np.zeros(vT.shape[1:])
         for vk, pk in zip(vs, ps, strict=True):
             out += np.minimum(pk / self.eps, 1.0) * np.abs(vk)
@@ -140,9 +140,7 @@ class CVaR(RiskMeasure):
             t = (dT[0][j], dT[1][j])
             acc = (np.zeros_like(size), np.zeros_like(size))
             for k in range(K):
-                diff = dd_sub((dT[0][k], dT[1][k]), t)
-                up = (diff[0] > 0) | ((diff[0] == 0) & (diff[1] > 0))
-                acc = dd_add(acc, dd_scale((np.where(up, diff[0], 0.0), np.where(up, diff[1], 0.0)), pT[k]))
+                acc = dd_add(acc, dd_scale(dd_pos(dd_sub((dT[0][k], dT[1][k]), t)), pT[k]))
             val = dd_add(t, dd_div(acc, self.eps))
             better = (pT[j] > 0) & ((val[0] < best[0]) | ((val[0] == best[0]) & (val[1] < best[1])))
             best = (np.where(better, val[0], best[0]), np.where(better, val[1], best[1]))
@@ -256,9 +254,7 @@ class MeanSemideviation(RiskMeasure):
         m = dd_dot(pT, dT)
         dev = (np.zeros_like(m[0]), np.zeros_like(m[0]))
         for k in range(pT.shape[0]):
-            diff = dd_sub((dT[0][k], dT[1][k]), m)
-            up = (diff[0] > 0) | ((diff[0] == 0) & (diff[1] > 0))
-            dev = dd_add(dev, dd_scale((np.where(up, diff[0], 0.0), np.where(up, diff[1], 0.0)), pT[k]))
+            dev = dd_add(dev, dd_scale(dd_pos(dd_sub((dT[0][k], dT[1][k]), m)), pT[k]))
         value = dd_add(m, dd_scale(dev, np.full_like(m[0], self.kappa)))
         return value, 8 * pT.shape[0] * _EPS**2 * self.rounding_scale(dT[0], pT)
 
