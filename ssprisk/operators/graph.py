@@ -396,7 +396,11 @@ def zero_cost_trap(ssp: SSP, allowed: np.ndarray | None = None) -> np.ndarray:
     and for those whose zero-cost pairs form no cycle (:func:`longest_run`, linear in their
     transitions; T lies within the states where it is infinite).
     """
-    zero = zero_cost_pairs(ssp, allowed)
+    return _trap(ssp, zero_cost_pairs(ssp, allowed))
+
+
+def _trap(ssp: SSP, zero: np.ndarray) -> np.ndarray:
+    """:func:`zero_cost_trap` of the zero-cost pairs ``zero`` (bool, shape (S, A))."""
     if not zero.any():
         return np.empty(0, dtype=np.int64)
     T = zero.any(axis=1) & np.isinf(longest_run(ssp, zero))
@@ -436,11 +440,12 @@ def zero_cost_components(ssp: SSP, allowed: np.ndarray | None = None) -> tuple[n
     S, A = ssp.n_states, ssp.n_actions
     comp = np.full(S, -1, dtype=np.int64)
     inside = np.zeros((S, A), dtype=bool)
+    zero = zero_cost_pairs(ssp, allowed)
     T = np.zeros(S, dtype=bool)
-    T[zero_cost_trap(ssp, allowed)] = True
+    T[_trap(ssp, zero)] = True
     if not T.any():
         return comp, inside
-    keep = zero_cost_pairs(ssp, allowed) & T[:, None]
+    keep = zero & T[:, None]
     label = np.where(T, 0, -1)
     while True:
         pairs = np.flatnonzero(keep)
