@@ -246,11 +246,11 @@ def _residual_bounds(ctx: SolveContext, Jh: np.ndarray, policy: np.ndarray, opti
     return e, rho, np.where(gain > 2 * slack, np.argmin(Q, axis=1), policy)
 
 
-def _bound_at(ctx: SolveContext, Jh: np.ndarray, policy: np.ndarray, c_mu: float, optimize: bool, lo=False):
-    """(policy, ErrorBound) of :func:`certify` at the value ``Jh`` of ``policy`` (``lo``, the low
-    parts of double-double values, or None: from the residuals in difference form)."""
+def _bound_at(ctx: SolveContext, Jh: np.ndarray, policy: np.ndarray, c_mu: float, optimize: bool, lo=None):
+    """(policy, ErrorBound) of :func:`certify` at the value ``Jh`` of ``policy``; with ``lo``, the
+    low parts of refined double-double values, from the residuals in difference form."""
     evaluated = policy  # e belongs to this policy; optimize may replace `policy` by the greedy one
-    if lo is False:
+    if lo is None:
         e, rho, policy = _residual_bounds(ctx, Jh, policy, optimize)
     else:
         e, rho, policy = precise_residual_bounds(ctx, Jh, policy, optimize, lo)
