@@ -179,9 +179,10 @@ def _commit(folder: Path, stage: Path) -> None:
     names = sorted(str(p.relative_to(stage)) for p in stage.rglob("*") if p.is_file())
     old = read_manifest(folder)
     remove = sorted(set(old["files"] if old else ()) - set(names))
+    doc = {"stage": stage.name, "files": names, "remove": remove}
     with deferred_signals():
-        write_text(folder / JOURNAL, json.dumps({"stage": stage.name, "files": names, "remove": remove}, indent=1))
-        _roll_forward(folder, _journal(folder))
+        write_text(folder / JOURNAL, json.dumps(doc, indent=1))
+        _roll_forward(folder, doc)
 
 
 def _roll_forward(folder: Path, doc: dict) -> None:
