@@ -48,8 +48,6 @@ def solve_dcp(ssp: SSP, risk: RiskMeasure | str, *, settings: DCPSettings | None
     >>> round(sol.value_at(), 6), sol.status
     (3.5, 'optimal')
     """
-    from ssprisk.dcp import _program  # cvxpy and dccp load here, on first use
-
     risk = as_measure(risk)
     s = DCPSettings.build(settings, **options)
     check_ssp(ssp)
@@ -60,10 +58,11 @@ def solve_dcp(ssp: SSP, risk: RiskMeasure | str, *, settings: DCPSettings | None
     n = cost_scale(ssp)
     if n:  # costs far from 1: solve a scaled copy (positive homogeneity)
         return rescaled(ssp, risk, s, n, _solve_given)
-    return _program.solve_dcp(ssp, risk, settings=s)
+    return _solve_given(ssp, risk, s)
 
 
 def _solve_given(ssp: SSP, risk: RiskMeasure, s: DCPSettings) -> Solution:
+    """The program of ``ssp`` itself (:func:`ssprisk.dcp._program.solve_dcp`)."""
     from ssprisk.dcp import _program  # cvxpy and dccp load here, on first use
 
     return _program.solve_dcp(ssp, risk, settings=s)
