@@ -11,6 +11,7 @@ dependencies:
   - matplotlib=3.11
   - tqdm=4.70
   - pyamg=5.4
+  - numba=0.68
   - clarabel=0.11
   - scs=3.3
   - highspy=1.16

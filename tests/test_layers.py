@@ -22,6 +22,7 @@ LAYERS = [
     "ssprisk.errors",
     "ssprisk.status",
     "ssprisk.runtime",
+    "ssprisk.kernels",
     "ssprisk.risk",
     "ssprisk.model",
     "ssprisk.io",
@@ -41,6 +42,7 @@ LAYERS = [
 #: The optional or heavy third-party packages that load on first use, inside functions;
 #: nothing else is imported inside a function.
 LAZY_PACKAGES = {
+    "numba",  # the compiled kernels (ssprisk.kernels): 0.4 s to import
     "cvxpy",
     "dccp",
     "stormpy",

@@ -57,7 +57,7 @@ def _real(x, name: str) -> np.ndarray:
     a = np.asarray(x)
     if np.iscomplexobj(a) or a.dtype.kind not in "biuf":
         raise ValueError(f"{name} must be an array of real numbers, got dtype {a.dtype}")
-    return a.astype(np.float64)
+    return a.astype(np.float64, copy=False)  # the kernels never write their input
 
 
 def _prepare(v, p, *, validate: bool = True) -> tuple[np.ndarray, np.ndarray]:
@@ -67,7 +67,9 @@ def _prepare(v, p, *, validate: bool = True) -> tuple[np.ndarray, np.ndarray]:
         raise ValueError("v and p must have a last axis of successors, shape (..., K)")
     if v.shape[-1] != p.shape[-1]:
         raise ValueError(f"v and p must have the same last axis (K); got shapes {v.shape} and {p.shape}")
-    v, p = np.broadcast_arrays(v, p)
+    if v.shape != p.shape:
+        v, p = np.broadcast_arrays(v, p)
+        v.flags.writeable = p.flags.writeable = False  # views: read only (the kernels never write)
     if validate and not _plainly_valid(v, p):
         if not np.all(np.isfinite(p)) or np.any(p < 0):
             raise ValueError("p must contain finite, non-negative probabilities")
@@ -85,14 +87,13 @@ def _prepare(v, p, *, validate: bool = True) -> tuple[np.ndarray, np.ndarray]:
 def _plainly_valid(v: np.ndarray, p: np.ndarray) -> bool:
     """Whether every probability is positive, every row sums to 1 and no value is NaN.
 
-    The common case, checked in four passes (a BLAS product for the row sums): then the full
-    checks and the zeroing of values on null atoms have nothing to do.
+    The common case, checked in one compiled pass: then the full checks and the zeroing of
+    values on null atoms have nothing to do.
     """
-    if p.size == 0:
-        return False
+    from ssprisk.kernels.risk import plainly_valid  # compiled: loads numba on first use
+
     K = p.shape[-1]
-    rows = np.ascontiguousarray(p).reshape(-1, K) @ np.ones(K)  # NaN and inf make a row sum fail
-    return bool(p.min() > 0 and np.all(np.abs(rows - 1.0) <= _PROB_TOL) and not np.isnan(v.max()))
+    return bool(plainly_valid(v.reshape(-1, K), p.reshape(-1, K), _PROB_TOL))
 
 
 def check_number(x, owner: str, param: str, *, low: float, high: float, low_open: bool, detail: str = "") -> float:

@@ -22,8 +22,6 @@ from .compensated import dd_add, dd_div, dd_dot, dd_pos, dd_scale, dd_sub
 
 __all__ = ["Expectation", "CVaR", "WorstCase", "MeanSemideviation"]
 
-# CVaR values use a sorting network up to this many atoms, argsort beyond.
-_NETWORK_MAX_ATOMS = 8
 _EPS = np.finfo(float).eps
 
 
@@ -69,10 +67,10 @@ class CVaR(RiskMeasure):
     bound :math:`p/\varepsilon` greedily: no LP and no sampling. :math:`\varepsilon = 1`
     gives the mean and :math:`\varepsilon \to 0` the (essential) maximum.
 
-    The value (:meth:`value_kernel`) sorts the few atoms of a grid world with a sorting
-    network on whole vectors; the worst-case distribution (:meth:`worst_case_kernel`) by
-    ``argsort``, and its value is :math:`\langle q^\star, v\rangle`, equal to the value up to
-    round-off.
+    The value (:meth:`value_kernel`) and the worst-case distribution
+    (:meth:`worst_case_kernel`) are compiled loops, one insertion sort per distribution
+    (:mod:`ssprisk.kernels.risk`); the latter's value is :math:`\langle q^\star, v\rangle`,
+    equal to the value up to round-off.
 
     Parameters
     ----------
@@ -97,22 +95,12 @@ class CVaR(RiskMeasure):
         return np.asarray(all_in) if self.eps == 1.0 else np.asarray(all_in) | (np.asarray(mass) >= self.eps)
 
     def value_kernel(self, vT, pT, warm=None):
-        K = vT.shape[0]
-        if self.eps == 1.0 or K > _NETWORK_MAX_ATOMS:
+        if self.eps == 1.0:
             return super().value_kernel(vT, pT)
-        # An odd-even transposition sorting network (K rounds of compare-exchanges on whole
-        # vectors, atoms first): for the few atoms of a grid world this is several times
-        # faster than argsort on short rows. Then fill p/eps greedily, largest values first.
-        vs, ps = _sorted_descending(vT, pT)
-        shape = vT.shape[1:]
-        before, total, w = np.zeros(shape), np.zeros(shape), np.empty(shape)
-        for vk, pk in zip(vs, ps, strict=True):
-            np.subtract(self.eps, before, out=w)
-            np.clip(np.minimum(pk, w, out=w), 0.0, None, out=w)
-            w *= vk
-            total += w
-            before += pk
-        return total / self.eps, None
+        from ssprisk.kernels.risk import cvar_values  # compiled: loads numba on first use
+
+        K, shape = vT.shape[0], vT.shape[1:]
+        return cvar_values(vT.reshape(K, -1), pT.reshape(K, -1), self.eps).reshape(shape), None
 
     def rounding_scale(self, vT, pT):
         # the filled atoms carry weight p/eps, exact up to eps; only the atom where the fill
@@ -150,14 +138,11 @@ class CVaR(RiskMeasure):
     def worst_case_kernel(self, v, p, warm=None):
         if self.eps == 1.0:
             return np.einsum("...k,...k->...", v, p), np.array(p, copy=True), None
-        # Sort atoms by decreasing value; zero-probability atoms get no mass anyway.
-        order = np.argsort(-v, axis=-1, kind="stable")
-        ps = np.take_along_axis(p, order, axis=-1)
-        before = np.cumsum(ps, axis=-1) - ps
-        qs = np.clip(np.minimum(ps, self.eps - before), 0.0, None) / self.eps
-        q = np.empty_like(qs)
-        np.put_along_axis(q, order, qs, axis=-1)
-        return np.einsum("...k,...k->...", q, v), q, None
+        from ssprisk.kernels.risk import cvar_worst_case
+
+        shape, K = v.shape, v.shape[-1]
+        val, q = cvar_worst_case(v.reshape(-1, K), p.reshape(-1, K), self.eps)
+        return val.reshape(shape[:-1]), q.reshape(shape), None
 
     def envelope_contains(self, q, p, atol):
         return np.all(q <= p / self.eps + atol, axis=-1)
