@@ -8,7 +8,8 @@ to round-off elsewhere; the closed form of CVaR is checked independently in test
 import numpy as np
 import pytest
 
-from ssprisk.kernels.risk import cvar_values, cvar_worst_case
+from ssprisk.kernels.levels import free_step_mass, level_step, push_mass
+from ssprisk.kernels.risk import cvar_values, cvar_worst_case, plainly_valid
 
 
 def reference_cvar_values(vT, pT, eps):
@@ -79,3 +80,67 @@ def test_cvar_kernels_take_any_layout_and_read_only_arrays():
     np.testing.assert_array_equal(cvar_values(v.T, p.T, 0.3), base)  # strided views
     np.testing.assert_array_equal(cvar_values(ro_v, ro_p, 0.3), base)
     assert cvar_values(np.empty((5, 0)), np.empty((5, 0)), 0.3).shape == (0,)
+
+
+def test_plainly_valid_is_the_common_case_only():
+    v, p = distributions(4, 50, seed=2)
+    v = np.where(np.isfinite(v), v, 1.0)
+    q = np.full_like(p, 0.25)
+    assert plainly_valid(v, q, 1e-12)
+    assert not plainly_valid(v, p, 1e-12)  # null atoms: the full checks decide
+    bad = q.copy()
+    bad[7, 1] += 1e-6
+    assert not plainly_valid(v, bad, 1e-9)
+    w = v.copy()
+    w[3, 2] = np.nan
+    assert not plainly_valid(w, q, 1e-12)
+    nan_p = q.copy()
+    nan_p[0, 0] = np.nan
+    assert not plainly_valid(v, nan_p, 1e-12)
+    assert not plainly_valid(np.empty((0, 4)), np.empty((0, 4)), 1e-12)
+
+
+@pytest.mark.parametrize("K", [1, 3, 7, 8, 13, 21])
+@pytest.mark.parametrize("maximize", [False, True])
+def test_level_step_equals_gather_sum_argmin(K, maximize):
+    """One budget level: numpy's gather, product, sum over the atoms and arg-optimum, bitwise."""
+    rng = np.random.default_rng(K)
+    S, A, m = 60, 4, 500
+    flat = np.exp(rng.normal(size=m) * 6)
+    flat[rng.integers(0, m, 10)] = 0.0
+    gather = rng.integers(0, m, (S, A, K))
+    weight = rng.random((S, A, K)) * (rng.random((S, A, K)) < 0.8)
+    allowed = rng.random((S, A)) < 0.8
+    allowed[:, 2] |= ~allowed.any(axis=1)
+    allowed[5] = False  # no action: the worst value, action 0
+    weight[7, :2] = weight[7, 3]  # ties: the first action, as argmin
+    gather[7, :2] = gather[7, 3]
+    worst = -np.inf if maximize else np.inf
+    level = np.where(allowed, (weight * flat[gather]).sum(axis=2), worst)
+    act = np.argmax(level, axis=1) if maximize else np.argmin(level, axis=1)
+    value, action = level_step(flat, gather, weight, allowed, worst, maximize)
+    np.testing.assert_array_equal(action, act)
+    np.testing.assert_array_equal(value, level[np.arange(S), act])
+
+
+def test_push_mass_and_free_step_mass_equal_add_at():
+    rng = np.random.default_rng(5)
+    S, K, ring = 80, 5, 4
+    succ = rng.integers(0, S, (S, K)).astype(np.int32)
+    prob = rng.dirichlet(np.ones(K), size=S) * (rng.random((S, 1)) < 0.9)
+    steps = rng.integers(0, ring, (S, K))
+    y = rng.random(S) * (rng.random(S) < 0.6)
+    pending = rng.random((ring, S))
+    expected = pending.copy()
+    flow = y[:, None] * prob
+    pay = (y[:, None] > 0) & (steps > 0) & (flow > 0)
+    np.add.at(expected, ((3 + steps[pay]) % ring, succ[pay]), flow[pay])
+    push_mass(y, succ, prob, steps, 3, pending)
+    np.testing.assert_array_equal(pending, expected)
+
+    absorbing = rng.random(S) < 0.2
+    holding = np.flatnonzero((y > 0) & ~absorbing)
+    free = (steps[holding] == 0) & (prob[holding] > 0)
+    expected = y.copy()
+    np.add.at(expected, succ[holding][free], (y[holding, None] * prob[holding])[free])
+    np.testing.assert_array_equal(free_step_mass(y, succ, prob, steps, absorbing), expected)

@@ -2,7 +2,8 @@
 
 Each function here takes trusted, already validated arrays of fixed dtypes and does one pass
 that numpy would do as many whole-array operations: the CVaR value and worst case of short
-distributions (:mod:`ssprisk.kernels.risk`), one level of the static budget DP
+distributions and the validation of distributions (:mod:`ssprisk.kernels.risk`), one level of
+the static budget DP and the exact cost distribution's push between levels
 (:mod:`ssprisk.kernels.levels`). The numpy code they replaced is kept only where a test uses it
 as an independent reference.
 

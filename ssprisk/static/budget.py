@@ -83,6 +83,8 @@ def reach_levels(grid: CostGrid, ssp: SSP, n_levels: int, stop=None) -> LevelTab
 
 def _levels(grid: CostGrid, ssp: SSP, n_levels: int, *, spent, slope: float, maximize: bool, stop) -> LevelTables:
     """The level DP; an atom landing on level ``l < 0`` is worth ``spent + slope * l``."""
+    from ssprisk.kernels.levels import level_step  # compiled: loads numba on first use
+
     S, A = ssp.n_states, ssp.n_actions
     goal_value = 1.0 if maximize else 0.0
     ring = int(grid.steps.max()) + 1  # a level needs the levels up to max step cost below it
@@ -101,6 +103,7 @@ def _levels(grid: CostGrid, ssp: SSP, n_levels: int, *, spent, slope: float, max
     certified, solves, error = True, 0, 0.0
     top = int(grid.steps.max())
     gather = {}  # from level `top` on no atom lands below 0: the gather indices repeat with period `ring`
+    own = np.arange(weight.size).reshape(weight.shape)  # an early level's atoms read their own cell
     for b in range(n_levels):
         if b < top:
             target = b - grid.steps  # the level each atom lands on, (S, A, K)
@@ -109,24 +112,24 @@ def _levels(grid: CostGrid, ssp: SSP, n_levels: int, *, spent, slope: float, max
             up = flat_values[np.where(low | ~moving, 0, target % ring) * S + grid.succ]
             known = np.where(low, spent + slope * target, np.where(into_goal, goal_value, up))
             known = np.where(moving, known, 0.0)  # free and null atoms: weight 0, and no NaN from unset rows
+            read, index = known.reshape(-1), own
         else:  # one gather: goal atoms read the goal's value, free and null atoms a 0
             r = b % ring
             if r not in gather:
                 at = ((b - grid.steps) % ring) * S + grid.succ
-                gather[r] = np.where(~moving, ring * S + 1, np.where(into_goal, ring * S, at))
-            known = flat_values[gather[r]]
-        exit_part = (weight * known).sum(axis=2)  # (S, A)
+                gather[r] = np.where(~moving, ring * S + 1, np.where(into_goal, ring * S, at)).astype(np.int64)
+            read, index = flat_values, gather[r]
         if grid.free:
+            exit_part = (weight * read[index]).sum(axis=2)  # (S, A)
             # the level's own SSP: its policy, not an argmin of Q, which could pick a free cycle on a tie
             level, ok, err, act = _free_level(grid, ssp, exit_part, moving, maximize)
             level = np.where(grid.allowed, level, worst)
             certified &= ok
             error += err
             solves += 1
-        else:
-            level = np.where(grid.allowed, exit_part, worst)
-            act = np.argmax(level, axis=1) if maximize else np.argmin(level, axis=1)
-        val = level[np.arange(S), act]
+            val = level[np.arange(S), act]
+        else:  # one Bellman step, compiled: the gather, the sum over the atoms and the argmin in one pass
+            val, act = level_step(read, index, weight, grid.allowed, worst, maximize)
         val = np.where(grid.finite, val, 0.0 if maximize else np.inf)
         val[ssp.is_goal] = goal_value
         act[ssp.is_goal | ~grid.finite] = 0

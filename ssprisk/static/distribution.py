@@ -196,6 +196,11 @@ class _Rows:
         self.grid, self.acts, self.rows, self.bad = grid, None, None, None
 
     def __call__(self, acts: np.ndarray, states: np.ndarray):
+        succ, prob, steps = self.full(acts, states)
+        return succ[states], prob[states], steps[states]
+
+    def full(self, acts: np.ndarray, states: np.ndarray):
+        """The rows (shape (S, K) each) at every state, checked at ``states`` (indices or a mask)."""
         g = self.grid
         if self.acts is None:
             every = np.arange(acts.size)
@@ -211,9 +216,8 @@ class _Rows:
                 self.bad[d] = ~g.allowed[d, a]
                 self.acts[d] = a
         if self.bad[states].any():
-            _check_rows(g, acts, states)
-        succ, prob, steps = self.rows
-        return succ[states], prob[states], steps[states]
+            _check_rows(g, acts, np.flatnonzero(states) if states.dtype == bool else states)
+        return self.rows
 
 
 def _check_rows(grid: CostGrid, acts: np.ndarray, states: np.ndarray) -> None:
@@ -229,15 +233,13 @@ def _through_free_steps(ssp: SSP, grid: CostGrid, acts: np.ndarray, x: np.ndarra
     an ``absorbing`` state, the goal or a failure: the mass that ends there at this cost)."""
     import scipy.sparse.linalg as spla  # on first use: import ssprisk stays fast
 
-    if not grid.free:  # free steps go into the goal only: no system to solve
-        states = np.flatnonzero((x > 0) & ~absorbing)
-        if not states.size:
+    from ssprisk.kernels.levels import free_step_mass  # compiled: loads numba on first use
+
+    if not grid.free:  # free steps go into the goal only: no system to solve, one compiled pass
+        holding = (x > 0) & ~absorbing
+        if not holding.any():
             return x
-        succ, prob, steps = rows_of(acts, states)
-        free = (steps == 0) & (prob > 0)
-        y = x.copy()
-        np.add.at(y, succ[free], (x[states, None] * prob)[free])
-        return y
+        return free_step_mass(x, *rows_of.full(acts, holding), absorbing)
     src = np.flatnonzero(~absorbing & grid.finite)
     succ, prob, steps = rows_of(acts, src)
     free = (steps == 0) & (prob > 0)
@@ -256,9 +258,15 @@ def _through_free_steps(ssp: SSP, grid: CostGrid, acts: np.ndarray, x: np.ndarra
 
 def _move_on(rows_of, acts, y: np.ndarray, g: int, pending: np.ndarray, ring: int, fail_atoms) -> float:
     """Move the mass of the paying outcomes to their levels; returns the mass of failing outcomes."""
-    states = np.flatnonzero(y > 0)
-    if not states.size:
+    from ssprisk.kernels.levels import push_mass  # compiled: loads numba on first use
+
+    holding = y > 0
+    if not holding.any():
         return 0.0
+    if fail_atoms is None:  # one compiled pass
+        push_mass(y, *rows_of.full(acts, holding), g, pending)
+        return 0.0
+    states = np.flatnonzero(holding)
     succ, prob, steps = rows_of(acts, states)
     flow = y[states, None] * prob
     failed = 0.0
