@@ -8,6 +8,7 @@ to round-off elsewhere; the closed form of CVaR is checked independently in test
 import numpy as np
 import pytest
 
+from ssprisk.kernels.entropic import erm_q_values, log_min_step
 from ssprisk.kernels.levels import free_step_mass, level_step, push_mass
 from ssprisk.kernels.risk import cvar_values, cvar_worst_case, plainly_valid
 
@@ -144,3 +145,60 @@ def test_push_mass_and_free_step_mass_equal_add_at():
     expected = y.copy()
     np.add.at(expected, succ[holding][free], (y[holding, None] * prob[holding])[free])
     np.testing.assert_array_equal(free_step_mass(y, succ, prob, steps, absorbing), expected)
+
+
+def entropic_rows(seed: int, K: int = 5):
+    """A random (S, A, K) model with goal atoms, null atoms, unusable actions and infinite values."""
+    rng = np.random.default_rng(seed)
+    S, A = 40, 3
+    succ = rng.integers(0, S, (S, A, K)).astype(np.int32)
+    p = rng.dirichlet(np.ones(K), size=(S, A)) * (rng.random((S, A, K)) < 0.8)
+    p /= np.maximum(p.sum(axis=2, keepdims=True), 1e-300)
+    live = p > 0
+    cost = np.where(live, rng.integers(1, 4, (S, A, K)) * 1.0, 0.0)
+    allowed = rng.random((S, A)) < 0.85
+    is_goal = np.zeros(S, bool)
+    is_goal[:3] = True
+    V = rng.random(S) * 50
+    V[5] = np.inf
+    return succ, p, cost, live, allowed, is_goal, V, np.arange(3, S)
+
+
+@pytest.mark.parametrize("beta", [1e-6, 0.05, 2.0])
+@pytest.mark.parametrize("K", [5, 9])
+def test_erm_q_values_equal_the_numpy_code(beta, K):
+    succ, p, cost, live, allowed, is_goal, V, st = entropic_rows(K, K)
+    x = np.where(live[st], cost[st] + np.where(is_goal[succ[st]], 0.0, V[succ[st]]), -np.inf)
+    top = np.max(x, axis=2)
+    ok = np.isfinite(top)
+    d = np.where(live[st] & ok[..., None], x - np.where(ok, top, 0.0)[..., None], 0.0)
+    S = np.sum(p[st] * np.expm1(beta * d), axis=2)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        q = np.where(ok & allowed[st], top + np.log1p(S) / beta, np.inf)
+        w = np.where(live[st] & ok[..., None], p[st] * np.exp(beta * (x - np.where(ok, top, 0)[..., None])), 0)
+        tilted = w / np.where(w.sum(axis=2, keepdims=True) > 0, w.sum(axis=2, keepdims=True), 1.0)
+    Q, S_k, top_k, q_k = erm_q_values(st, succ, p, cost, live, allowed, is_goal, V, beta, True)
+    np.testing.assert_array_equal(Q, q)
+    np.testing.assert_array_equal(S_k, S)
+    np.testing.assert_array_equal(top_k, top)
+    np.testing.assert_array_equal(q_k, tilted)
+    assert erm_q_values(st, succ, p, cost, live, allowed, is_goal, V, beta, False)[3].size == 0
+
+
+@pytest.mark.parametrize("beta", [0.01, 1.5])
+def test_log_min_step_equals_the_numpy_code(beta):
+    succ, p, cost, _, allowed, is_goal, V, st = entropic_rows(3)
+    y = -np.random.default_rng(1).random(V.size) * 30
+    y[is_goal] = -np.inf
+    y[7] = -np.inf
+    with np.errstate(divide="ignore", invalid="ignore"):
+        logp = np.log(p)
+        z = logp[st] + beta * cost[st] + np.where(is_goal[succ[st]], -np.inf, y[succ[st]])
+        m = np.max(z, axis=2)
+        fin = np.isfinite(m)
+        lse = np.where(fin, m + np.log(np.exp(z - np.where(fin, m, 0.0)[..., None]).sum(axis=2)), -np.inf)
+    expected = np.full(y.size, -np.inf)
+    expected[st] = np.where(allowed[st], lse, np.inf).min(axis=1)
+    out = np.full(y.size, -np.inf)
+    log_min_step(st, succ, logp, cost, is_goal, y, beta, allowed, out)
+    np.testing.assert_array_equal(out, expected)

@@ -4,7 +4,8 @@ Each function here takes trusted, already validated arrays of fixed dtypes and d
 that numpy would do as many whole-array operations: the CVaR value and worst case of short
 distributions and the validation of distributions (:mod:`ssprisk.kernels.risk`), one level of
 the static budget DP and the exact cost distribution's push between levels
-(:mod:`ssprisk.kernels.levels`). The numpy code they replaced is kept only where a test uses it
+(:mod:`ssprisk.kernels.levels`), the Q-values of static ERM and the log-domain step of its
+divergence certificate (:mod:`ssprisk.kernels.entropic`). The numpy code they replaced is kept only where a test uses it
 as an independent reference.
 
 The modules import numba at their top, so they are *heavy* (``docs/architecture.md``): the

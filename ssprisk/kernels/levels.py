@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, types
 
-__all__ = ["level_step", "push_mass", "free_step_mass"]
+__all__ = ["pairwise_sum", "level_step", "push_mass", "free_step_mass"]
 
 _F1 = types.Array(types.float64, 1, "A", readonly=True)
 _F3 = types.Array(types.float64, 3, "A", readonly=True)
@@ -29,7 +29,7 @@ _STEP = types.Tuple((types.float64[::1], types.int64[::1]))(_F1, _I3, _F3, _B2, 
 
 
 @njit(cache=True)
-def _pairwise_sum(x, n):
+def pairwise_sum(x, n):
     """numpy's ``add.reduce`` of ``x[:n]`` along a contiguous axis, in its order, for n < 128
     (beyond, sequential: numpy would recurse, which changes only the round-off)."""
     if n < 8 or n >= 128:
@@ -87,7 +87,7 @@ def level_step(flat, gather, weight, allowed, worst, maximize):
             if allowed[s, a]:
                 for k in range(K):
                     terms[k] = weight[s, a, k] * flat[gather[s, a, k]]
-                q = _pairwise_sum(terms, K)
+                q = pairwise_sum(terms, K)
             else:
                 q = worst
             if a == 0 or (q > best if maximize else q < best):

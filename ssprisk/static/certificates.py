@@ -166,20 +166,18 @@ def certify_lower(
     return float(V[model.start] + np.log1p(-th) / beta) if th < 1.0 else -np.inf
 
 
-def _log_step(model: EntropicModel, y: np.ndarray, beta: float, allowed: np.ndarray) -> np.ndarray:
+def _log_step(model: EntropicModel, y: np.ndarray, beta: float, allowed: np.ndarray, logp: np.ndarray) -> np.ndarray:
     # log of min_a (M_a x)(s) for x = exp(y) on the non-goal states (the goal's share dropped)
-    st = model.states
-    succ = model.succ[st]
-    with np.errstate(divide="ignore"):
-        logp = np.log(model.p[st])
-    z = logp + beta * model.cost[st] + np.where(model.is_goal[succ], -np.inf, y[succ])
-    m = np.max(z, axis=2)
-    fin = np.isfinite(m)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        lse = np.where(fin, m + np.log(np.exp(z - np.where(fin, m, 0.0)[..., None]).sum(axis=2)), -np.inf)
+    from ssprisk.kernels.entropic import log_min_step  # compiled: loads numba on first use
+
     out = np.full(y.size, -np.inf)
-    out[st] = np.where(allowed[st], lse, np.inf).min(axis=1)
+    log_min_step(model.states, model.succ, logp, model.cost, model.is_goal, y, beta, allowed, out)
     return out
+
+
+def _log_p(model: EntropicModel) -> np.ndarray:
+    with np.errstate(divide="ignore"):
+        return np.log(model.p)
 
 
 def infinite_certificate(model: EntropicModel, beta: float, y0: np.ndarray, *, policy=None, n_iter: int = 2000):
@@ -194,10 +192,11 @@ def infinite_certificate(model: EntropicModel, beta: float, y0: np.ndarray, *, p
         allowed[model.states, policy[model.states]] = True
     y = np.where(model.is_goal, -np.inf, y0 - np.max(y0[model.states]))
     none = np.zeros(model.is_goal.size, bool)
+    logp = _log_p(model)
     for k in range(n_iter):
-        z = _log_step(model, y, beta, allowed)
+        z = _log_step(model, y, beta, allowed, logp)
         if k % 25 == 24:
-            cert = _prune(model, y, beta, allowed)
+            cert = _prune(model, y, beta, allowed, logp)
             if cert.any():
                 return _closure(model, cert, allowed)
         top = np.max(z[model.states])
@@ -208,12 +207,12 @@ def infinite_certificate(model: EntropicModel, beta: float, y0: np.ndarray, *, p
     return none
 
 
-def _prune(model: EntropicModel, y: np.ndarray, beta: float, allowed: np.ndarray) -> np.ndarray:
+def _prune(model: EntropicModel, y: np.ndarray, beta: float, allowed: np.ndarray, logp: np.ndarray) -> np.ndarray:
     keep = np.isfinite(y) & ~model.is_goal
     log_lambda = 1e-9  # far above the round-off of one log-sum-exp
     while keep.any():
         yk = np.where(keep, y, -np.inf)
-        z = _log_step(model, yk, beta, allowed)
+        z = _log_step(model, yk, beta, allowed, logp)
         with np.errstate(invalid="ignore"):
             ok = keep & (z - yk >= log_lambda)
         if ok.sum() == keep.sum():

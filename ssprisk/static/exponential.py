@@ -71,24 +71,25 @@ class EntropicModel:
         :math:`\beta`, where the plain log-sum-exp loses :math:`u/\beta`. With ``with_error``, also
         a bound on the relative error of :math:`e^{\beta(Q - V(s))}` (the ratio the certificates
         use): :math:`4u\beta(|x_\max| + |V(s)|) + ((K + 2)u + u|\log(1+S)|)/(1 + S)`."""
+        from ssprisk.kernels.entropic import erm_q_values  # compiled: loads numba on first use
+
         st = self.states if states is None else states
-        live = self.live[st]
-        x = np.where(live, self.cost[st] + np.where(self.is_goal[self.succ[st]], 0.0, V[self.succ[st]]), -np.inf)
-        top = np.max(x, axis=2)
-        ok = np.isfinite(top)
-        d = np.where(live & ok[..., None], x - np.where(ok, top, 0.0)[..., None], 0.0)
-        S = np.sum(self.p[st] * np.expm1(beta * d), axis=2)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            log1 = np.log1p(S)
-            q = np.where(ok & self.allowed[st], top + log1 / beta, np.inf)
+        q, S, top, _ = erm_q_values(st, self.succ, self.p, self.cost, self.live, self.allowed, self.is_goal, V, beta,
+                                    False)  # fmt: skip
         if not with_error:
             return q
-        K = x.shape[2]
+        return q, self._q_error(V, beta, st, S, top, q)
+
+    def _q_error(self, V, beta, st, S, top, q):
+        """The relative error bound of :meth:`q_values` (see there), from the kernel's sums and maxima."""
+        with np.errstate(invalid="ignore", divide="ignore"):
+            log1 = np.log1p(S)
+        K = self.succ.shape[2]
         u = np.finfo(float).eps
         # S: same-sign terms, each to 2u; the rows sum to 1 to (K + 1)u/2 (so an absolute (K + 2)u)
         with np.errstate(invalid="ignore"):
             err = 4 * u * beta * (np.abs(top) + np.abs(V[st])[:, None]) + ((K + 2) * u + 2 * u * np.abs(log1)) / (1 + S)
-        return q, np.where(np.isfinite(q), err, np.inf)
+        return np.where(np.isfinite(q), err, np.inf)
 
     def gain(self, beta: float, states: np.ndarray, actions: np.ndarray | None = None) -> np.ndarray:
         r""":math:`(T\mathbf 1 - 1)(s) = \min_a \sum_k p_k (e^{\beta c_k} - 1)` (or for the given
@@ -112,15 +113,12 @@ class EntropicModel:
         (n, A), (n, A, K), (n, A): :math:`R_a - 1` (``inf`` on unusable actions or infinite
         successors), the tilted distributions over the atoms, and the relative error of the
         computed :math:`R_a`."""
-        Q, err = self.q_values(V, beta, states, with_error=True)
-        live = self.live[states]
-        x = np.where(live, self.cost[states] + np.where(self.is_goal[self.succ[states]], 0.0, V[self.succ[states]]),
-                     -np.inf)  # fmt: skip
-        top = np.max(x, axis=2)
-        ok = np.isfinite(top)
+        from ssprisk.kernels.entropic import erm_q_values
+
+        Q, S, top, q = erm_q_values(states, self.succ, self.p, self.cost, self.live, self.allowed, self.is_goal, V,
+                                    beta, True)  # fmt: skip
+        err = self._q_error(V, beta, states, S, top, Q)
         with np.errstate(invalid="ignore", over="ignore"):
-            w = np.where(live & ok[..., None], self.p[states] * np.exp(beta * (x - np.where(ok, top, 0)[..., None])), 0)
-            q = w / np.where(w.sum(axis=2, keepdims=True) > 0, w.sum(axis=2, keepdims=True), 1.0)
             gap = np.where(np.isfinite(Q), np.expm1(beta * (Q - V[states][:, None])), np.inf)
         return gap, q, err
 
@@ -214,7 +212,9 @@ def _solve_scaled(model: EntropicModel, policy: np.ndarray, beta: float, V_ref: 
         warnings.simplefilter("ignore")
         with np.errstate(all="ignore"):
             try:
-                lu = spla.splu(A)
+                # a minimum-degree order on A + A^T with diagonal pivots: the policy's graph is near
+                # symmetric on grids, and I - M~ is an M-matrix; 1.6x faster than COLAMD at 10^4 states
+                lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
             except RuntimeError:  # exactly singular: the plain solve says where (inf, nan)
                 return np.atleast_1d(spla.spsolve(A, rhs)), None
             return lu.solve(rhs), Factor(policy.copy(), st.copy(), V_ref[st].copy(), float(beta), lu)
