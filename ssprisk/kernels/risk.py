@@ -1,4 +1,4 @@
-r"""CVaR of many short distributions at once: the value and the worst-case distribution.
+r"""CVaR and EVaR of many short distributions at once: values, worst-case distributions, roots.
 
 For one distribution :math:`(v_k, p_k)_{k<K}` sorted by decreasing value (stably: equal
 values keep their order), the CVaR envelope's maximizer fills the upper bound
@@ -17,12 +17,25 @@ accumulates :math:`w_k v_k` from the largest atom on and divides by :math:`\vare
 the worst case computes :math:`P_{<k}` as numpy's ``cumsum(p) - p`` and its value
 :math:`\langle q, v\rangle` with the two interleaved accumulators of numpy's ``einsum`` for
 :math:`K \le 7` (beyond, the order differs from einsum's by round-off only).
+
+EVaR (:func:`evar_columns`) is :class:`ssprisk.EVaR`'s algorithm, its safeguarded Newton
+iteration on :math:`\log z` run column by column instead of on shrinking batches, with numpy's
+pairwise sums over the atoms: on 240,000 random distributions of 2 to 5 atoms the values, roots
+and worst cases equal the batched numpy code's to the bit (of 9 atoms, 1 ulp in 0.04% of the
+worst-case weights). One exception by design: a column still open after ``max_iter`` Newton
+steps is bisected until its own bracket is below ``rtol``, where the batch bisected every open
+column until all were (so those few columns may differ within ``rtol``). Its independent checks
+are in ``tests/test_risk.py`` (1-D minimization, golden section, the Newton fixed point).
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit, types
+
+from .levels import pairwise_sum
 
 # Explicit signatures over read-only arrays of any layout, which every float64 array matches:
 # one compilation per kernel, when the module first loads (then from the cache).
@@ -30,7 +43,7 @@ _IN2 = types.Array(types.float64, 2, "A", readonly=True)
 _VALUES = types.float64[:](_IN2, _IN2, types.float64)
 _WORST = types.Tuple((types.float64[:], types.float64[:, :]))(_IN2, _IN2, types.float64)
 
-__all__ = ["cvar_values", "cvar_worst_case"]
+__all__ = ["cvar_values", "cvar_worst_case", "plainly_valid", "evar_columns"]
 
 
 #: columns sorted together: the compare-exchanges run across a block, branch-free, in cache
@@ -162,3 +175,133 @@ def plainly_valid(v, p, tol):
         if not abs(total - 1.0) <= tol:
             return False
     return True
+
+
+@njit(cache=True, error_model="numpy")  # IEEE division, as numpy's
+def _kl_gap(logt, y, p, col, target, buf):
+    """KL(q_t || p) - ln(1/eps) and its derivative in log t, for column ``col`` of (K, n) arrays
+    (``buf``: scratch of shape (3, K))."""
+    t = math.exp(logt)
+    K = y.shape[0]
+    for k in range(K):
+        w = p[k, col] * math.exp(t * y[k, col])  # y <= 0 and t > 0: no overflow
+        buf[0, k], buf[1, k] = w, w * y[k, col]
+        buf[2, k] = buf[1, k] * y[k, col]
+    Z = pairwise_sum(buf[0], K)
+    m = pairwise_sum(buf[1], K) / Z
+    var = max(pairwise_sum(buf[2], K) / Z - m * m, 0.0)
+    return t * m - math.log(Z) - target, t * t * var
+
+
+@njit(cache=True, error_model="numpy")  # IEEE division, as numpy's
+def _evar_root(y, p, col, target, t0, rtol, max_iter):
+    """The root t > 0 of KL(q_t || p) = ln(1/eps) of one column: :meth:`ssprisk.EVaR._root`, the
+    safeguarded Newton iteration on log t, column by column (a column left after ``max_iter``
+    steps is bisected until its own bracket is below ``rtol``)."""
+    K = y.shape[0]
+    buf = np.empty((3, K))
+    for k in range(K):
+        buf[0, k] = p[k, col] * y[k, col]
+        buf[1, k] = buf[0, k] * y[k, col]
+    mean = pairwise_sum(buf[0], K)
+    var_p = max(pairwise_sum(buf[1], K) - mean**2, 1e-300)
+    guess = math.log(math.sqrt(2.0 * target / var_p))  # KL ~ t^2 var / 2 for small t
+    if math.isfinite(t0) and t0 > 0:
+        guess = math.log(t0)
+    logt = min(max(guess, -59.0), 79.0)
+    lo, hi, prev, flips = -60.0, 80.0, np.nan, 0
+    for it in range(max_iter):
+        g, dg = _kl_gap(logt, y, p, col, target, buf)
+        if g < 0:
+            lo = logt
+        if g > 0:
+            hi = logt
+        raw = logt - g / dg
+        new = raw if math.isfinite(raw) else 0.5 * (lo + hi)
+        new = 0.5 * (logt + hi) if new >= hi else (0.5 * (logt + lo) if new <= lo else new)
+        if it >= 7:  # break Newton 2-cycles (KL is convex-concave in log t)
+            newton = math.isfinite(raw) and raw < hi and raw > lo
+            d = new - logt
+            flip = newton and d * prev < 0 and abs(d) > 0.5 * abs(prev)
+            flips = flips + 1 if flip else 0
+            cycle = flips >= 2
+            if cycle:
+                new, flips = 0.5 * (lo + hi), 0
+            prev = new - logt if (newton and not cycle) else np.nan
+        if abs(new - logt) <= rtol or abs(g) <= 1e-15 * target or hi - lo <= rtol:
+            return math.exp(new)
+        logt = new
+    mid = 0.5 * (lo + hi)
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if hi - lo <= rtol:
+            break
+        g, _ = _kl_gap(mid, y, p, col, target, buf)
+        if g < 0:
+            lo = mid
+        if g > 0:
+            hi = mid
+        if g == 0:
+            lo = hi = mid
+    return math.exp(mid)
+
+
+@njit(cache=True, error_model="numpy")  # IEEE division, as numpy's
+def evar_columns(vT, pT, eps, rtol, max_iter, hint, want_q):
+    r"""``(value, q, root)`` of :math:`\mathrm{EVaR}_\varepsilon` for each column of the atoms-first
+    ``vT``, ``pT`` (shape (K, n), trusted), ``0 < eps < 1``: the algorithm of :class:`ssprisk.EVaR`
+    (degenerate columns, values scaled into [-1, 0], the root in scaled units warm-started from
+    ``hint`` (shape (n,), NaN: none), then the objective by ``log1p``/``expm1`` for t < 1 and the
+    shifted log-sum-exp beyond). ``q`` has shape (K, n) with ``want_q``, (K, 0) otherwise; ``root``
+    is z* in the units of v (NaN on degenerate columns)."""
+    K, N = vT.shape
+    target, log_eps = -math.log(eps), math.log(eps)
+    value, root = np.empty(N), np.full(N, np.nan)
+    q = np.zeros((K, N if want_q else 0))
+    y, p, buf = np.empty((K, 1)), np.empty((K, 1)), np.empty(K)
+    for n in range(N):
+        vmax, vmin = -np.inf, np.inf
+        for k in range(K):
+            if pT[k, n] > 0:
+                vmax, vmin = max(vmax, vT[k, n]), min(vmin, vT[k, n])
+        for k in range(K):
+            buf[k] = pT[k, n] if pT[k, n] > 0 and vT[k, n] == vmax else 0.0
+        at_max = pairwise_sum(buf, K)
+        value[n] = vmax
+        if eps <= at_max or vmax == vmin:  # the infimum is not attained: the maximum, q on it
+            if want_q:
+                for k in range(K):
+                    q[k, n] = (pT[k, n] if pT[k, n] > 0 and vT[k, n] == vmax else 0.0) / max(at_max, 1e-300)
+            continue
+        r = vmax - vmin
+        for k in range(K):
+            p[k, 0] = pT[k, n]
+            y[k, 0] = (vT[k, n] - vmax) / r if pT[k, n] > 0 else -1.0
+        t = _evar_root(y, p, 0, target, hint[n] * r, rtol, max_iter)
+        root[n] = t / r
+        value[n] = vmax + r * ((_log_mgf(t, y, p, buf) - log_eps) / t)
+        if want_q:
+            for k in range(K):
+                buf[k] = p[k, 0] * math.exp(t * y[k, 0])
+            Z = pairwise_sum(buf, K)
+            for k in range(K):
+                q[k, n] = buf[k] / Z
+    return value, q, root
+
+
+@njit(cache=True, error_model="numpy")  # IEEE division, as numpy's
+def _log_mgf(t, y, p, buf):
+    """log E_p exp(t y) of column 0: log1p(E_p expm1(t y)) for t < 1 (full relative accuracy),
+    the log-sum-exp shifted by its maximum beyond (no underflow); ``buf``: scratch of shape (K,)."""
+    K = y.shape[0]
+    if t < 1.0:
+        for k in range(K):
+            buf[k] = p[k, 0] * math.expm1(t * y[k, 0])
+        return math.log1p(pairwise_sum(buf, K))
+    lmax = -np.inf
+    for k in range(K):
+        if p[k, 0] > 0:
+            lmax = max(lmax, math.log(p[k, 0]) + t * y[k, 0])
+    for k in range(K):
+        buf[k] = math.exp(math.log(p[k, 0]) + t * y[k, 0] - lmax) if p[k, 0] > 0 else 0.0
+    return lmax + math.log(pairwise_sum(buf, K))
