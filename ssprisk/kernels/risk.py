@@ -10,8 +10,10 @@ values keep their order), the CVaR envelope's maximizer fills the upper bound
 
 with :math:`P_{<k}` the mass of the atoms before :math:`k` (Rockafellar & Uryasev, 2002; see
 :class:`ssprisk.CVaR`). The numpy code this replaces sorted with an odd-even transposition
-network on whole vectors (about 115 vector passes for :math:`K = 5`) and ``argsort``; here
-each distribution is one insertion sort of :math:`K` registers. The operations on each value
+network on whole vectors (about 115 vector passes for :math:`K = 5`) and ``argsort``; here the
+same network runs on blocks of 256 distributions that stay in cache, each compare-exchange a
+branch-free select across the block (a per-distribution sort branches on every comparison and
+was slower than numpy's sort). The operations on each value
 are the numpy code's, in its order, so the results agree to the last bit: the value
 accumulates :math:`w_k v_k` from the largest atom on and divides by :math:`\varepsilon` once;
 the worst case computes :math:`P_{<k}` as numpy's ``cumsum(p) - p`` and its value
