@@ -20,6 +20,7 @@ BENCHMARKS = [
     "certificate",
     "memory",
     "static",
+    "compile",
 ]
 
 
