@@ -212,9 +212,7 @@ def _solve_scaled(model: EntropicModel, policy: np.ndarray, beta: float, V_ref: 
         warnings.simplefilter("ignore")
         with np.errstate(all="ignore"):
             try:
-                # a minimum-degree order on A + A^T with diagonal pivots: the policy's graph is near
-                # symmetric on grids, and I - M~ is an M-matrix; 1.6x faster than COLAMD at 10^4 states
-                lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
+                lu = spla.splu(A)
             except RuntimeError:  # exactly singular: the plain solve says where (inf, nan)
                 return np.atleast_1d(spla.spsolve(A, rhs)), None
             return lu.solve(rhs), Factor(policy.copy(), st.copy(), V_ref[st].copy(), float(beta), lu)
