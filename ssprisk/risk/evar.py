@@ -56,7 +56,8 @@ class EVaR(RiskMeasure):
     * otherwise the root :math:`z^\star` of :math:`\mathrm{KL}(q_z\|p) = \ln(1/\varepsilon)` is
       found by a safeguarded Newton iteration on :math:`\log z` (bracketed by bisection,
       with 2-cycles broken at the bracket's midpoint and any root left after ``max_iter``
-      steps finished by bisection), batched over all distributions; then
+      steps finished by bisection), one distribution at a time in a compiled loop
+      (:func:`ssprisk.kernels.risk.evar_columns`); then
       :math:`q^\star = q_{z^\star}` and the value is the objective at :math:`z^\star`.
 
     For stability the values are shifted by their maximum and scaled by their range, so the

@@ -68,9 +68,9 @@ class CVaR(RiskMeasure):
     gives the mean and :math:`\varepsilon \to 0` the (essential) maximum.
 
     The value (:meth:`value_kernel`) and the worst-case distribution
-    (:meth:`worst_case_kernel`) are compiled loops, one insertion sort per distribution
-    (:mod:`ssprisk.kernels.risk`); the latter's value is :math:`\langle q^\star, v\rangle`,
-    equal to the value up to round-off.
+    (:meth:`worst_case_kernel`) are compiled loops, a stable sorting network run on blocks of
+    distributions (:mod:`ssprisk.kernels.risk`); the latter's value is :math:`\langle q^\star,
+    v\rangle`, equal to the value up to round-off.
 
     Parameters
     ----------
