@@ -7,8 +7,10 @@ to round-off elsewhere; the closed form of CVaR is checked independently in test
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
 from ssprisk.kernels.entropic import erm_q_values, log_min_step
+from ssprisk.kernels.graph import longest_paths
 from ssprisk.kernels.levels import free_step_mass, level_step, push_mass
 from ssprisk.kernels.risk import cvar_values, cvar_worst_case, plainly_valid
 
@@ -202,3 +204,39 @@ def test_log_min_step_equals_the_numpy_code(beta):
     out = np.full(y.size, -np.inf)
     log_min_step(st, succ, logp, cost, is_goal, y, beta, allowed, out)
     np.testing.assert_array_equal(out, expected)
+
+
+def reference_longest_paths(edges: sp.csr_array) -> np.ndarray:
+    """Kahn's algorithm layer by layer (ssprisk before the kernels): a state is placed one layer
+    after its last distinct successor."""
+    remaining = np.diff(edges.indptr).astype(np.int64)
+    back = edges.T.tocsr()
+    h = np.full(edges.shape[0], np.inf)
+    frontier = np.flatnonzero(remaining == 0)
+    h[frontier] = 0.0
+    depth = 0
+    while frontier.size:
+        depth += 1
+        preds = np.concatenate([back.indices[back.indptr[u] : back.indptr[u + 1]] for u in frontier])
+        preds, counts = np.unique(preds, return_counts=True)
+        remaining[preds] -= counts
+        frontier = preds[remaining[preds] == 0]
+        h[frontier] = depth
+    return h
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_longest_paths_equal_the_layered_kahn(seed):
+    """On random graphs, acyclic (edges to higher states only) and with a few back edges."""
+    rng = np.random.default_rng(seed)
+    S = 300
+    src = rng.integers(0, S, 900)
+    dst = np.where(rng.random(900) < 0.97 if seed % 2 else True, np.minimum(src + rng.integers(1, 20, 900), S - 1),
+                   rng.integers(0, S, 900))  # fmt: skip
+    keep = dst != src
+    edges = sp.csr_array((np.ones(keep.sum(), np.int8), (src[keep], dst[keep])), shape=(S, S))
+    edges.sum_duplicates()
+    back = edges.T.tocsr()
+    h = longest_paths(np.diff(edges.indptr), back.indptr, back.indices)
+    np.testing.assert_array_equal(h, reference_longest_paths(edges))
+    assert (seed % 2 == 0) == bool(np.isfinite(h).all())  # acyclic iff every state is placed

@@ -494,18 +494,8 @@ def longest_run(ssp: SSP, pairs: np.ndarray) -> np.ndarray:
     ssp : SSP
     pairs : ndarray of bool, shape (S, A)
     """
-    S = ssp.n_states
+    from ssprisk.kernels.graph import longest_paths  # compiled: loads numba on first use
+
     edges = _pair_graph(ssp, pairs)
-    remaining = np.diff(edges.indptr).astype(np.int64)  # distinct successors not yet placed
     back = edges.T.tocsr()
-    h = np.full(S, np.inf)
-    frontier = np.flatnonzero(remaining == 0)
-    h[frontier] = 0.0
-    depth = 0
-    while frontier.size:
-        depth += 1
-        preds, counts = np.unique(_gather(back.indptr, back.indices, frontier), return_counts=True)
-        remaining[preds] -= counts
-        frontier = preds[remaining[preds] == 0]
-        h[frontier] = depth
-    return h
+    return longest_paths(np.diff(edges.indptr), back.indptr, back.indices)

@@ -1,0 +1,46 @@
+r"""Graph passes of the certificate: the longest run of a set of pairs, by Kahn's algorithm.
+
+:func:`ssprisk.operators.graph.longest_run` needs :math:`h(s) = 1 + \max h(s')` over the
+distinct successors of the pairs of a set (:math:`h = 0` on states without such a pair,
+:math:`+\infty` on those that reach a cycle): the longest path to a sink. numpy did one
+``unique`` and one gather per layer of the topological order, a Python loop of depth
+:math:`\max h`; here it is one pass over the reversed edges with a queue. The values are
+integers (or :math:`+\infty`), so the result is the numpy code's exactly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["longest_paths"]
+
+
+@njit(cache=True)
+def longest_paths(out_degree, back_indptr, back_indices):
+    """``h`` (float64, shape (S,)) from the number of distinct successors of each state and the
+    reversed graph in CSR form (``back_indices[back_indptr[s]:back_indptr[s + 1]]`` are the
+    states with an edge into ``s``, each once)."""
+    S = out_degree.size
+    remaining = out_degree.astype(np.int64)
+    h = np.zeros(S)
+    queue = np.empty(S, np.int64)
+    head = tail = 0
+    for s in range(S):
+        if remaining[s] == 0:
+            queue[tail] = s
+            tail += 1
+    while head < tail:
+        u = queue[head]
+        head += 1
+        for j in range(back_indptr[u], back_indptr[u + 1]):
+            p = back_indices[j]
+            h[p] = max(h[p], h[u] + 1.0)
+            remaining[p] -= 1
+            if remaining[p] == 0:
+                queue[tail] = p
+                tail += 1
+    for s in range(S):
+        if remaining[s] > 0:
+            h[s] = np.inf  # reaches a cycle: never placed
+    return h
