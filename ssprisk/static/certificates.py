@@ -176,6 +176,7 @@ def _log_step(model: EntropicModel, y: np.ndarray, beta: float, allowed: np.ndar
 
 
 def _log_p(model: EntropicModel) -> np.ndarray:
+    """log p of every atom (-inf on the null ones), taken once per certificate."""
     with np.errstate(divide="ignore"):
         return np.log(model.p)
 
