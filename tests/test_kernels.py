@@ -12,7 +12,7 @@ import scipy.sparse as sp
 from ssprisk.kernels.entropic import erm_q_values, log_min_step
 from ssprisk.kernels.graph import longest_paths
 from ssprisk.kernels.levels import free_step_mass, level_step, push_mass
-from ssprisk.kernels.risk import cvar_values, cvar_worst_case, plainly_valid
+from ssprisk.kernels.risk import cvar_values, cvar_values_checked, cvar_worst_case, plainly_valid
 
 
 def reference_cvar_values(vT, pT, eps):
@@ -240,3 +240,49 @@ def test_longest_paths_equal_the_layered_kahn(seed):
     h = longest_paths(np.diff(edges.indptr), back.indptr, back.indices)
     np.testing.assert_array_equal(h, reference_longest_paths(edges))
     assert (seed % 2 == 0) == bool(np.isfinite(h).all())  # acyclic iff every state is placed
+
+
+@pytest.mark.parametrize("K", [1, 4, 5, 9])
+def test_checked_cvar_values_are_the_kernel_s_or_refuse(K):
+    """The validating pass of CVaR.value: the atoms-first kernel's values to the bit on valid
+    rows, and a refusal (the full checks then decide) on any row that is not the common case."""
+    rng = np.random.default_rng(K)
+    v = rng.integers(0, 5, (1000, K)) * rng.random((1000, 1)) * 10
+    p = rng.dirichlet(np.ones(K), size=1000) * 0.99 + 0.01 / K
+    values, ok = cvar_values_checked(v, p, 0.3, 1e-9)
+    assert ok and np.array_equal(values, cvar_values(v.T, p.T, 0.3))
+    for bad in ("zero", "nan", "sum"):
+        w, q = v.copy(), p.copy()
+        if bad == "zero":
+            q[600, 0] = 0.0
+        elif bad == "nan":
+            w[999, K - 1] = np.nan
+        else:
+            q[3] *= 1.0 + 1e-6
+        assert not cvar_values_checked(w, q, 0.3, 1e-9)[1], bad
+    assert not cvar_values_checked(np.empty((0, K)), np.empty((0, K)), 0.3, 1e-9)[1]
+
+
+def test_cvar_value_takes_the_checked_pass_and_the_full_checks_alike():
+    """CVaR.value gives the same values whether its input takes the fused pass (float64, one
+    shape, plainly valid) or the full validation (null atoms, lists, broadcasting)."""
+    from ssprisk import CVaR
+
+    rng = np.random.default_rng(3)
+    v = rng.random((50, 4)) * 10
+    p = rng.dirichlet(np.ones(4), size=50)
+    r = CVaR(0.4)
+    fast = r.value(v, p)
+    np.testing.assert_array_equal(fast, cvar_values(v.T, p.T, 0.4))
+    np.testing.assert_array_equal(r.value(v.tolist(), p.tolist()), fast)  # lists: float64 all the same
+    np.testing.assert_array_equal(r.value(v.astype(np.float32).astype(np.float64), p), r.value(v.astype(np.float32), p))
+    q = p.copy()
+    q[:, 3] = 0.0
+    q /= q.sum(axis=1, keepdims=True)
+    np.testing.assert_array_equal(r.value(v, q), cvar_values(np.where(q > 0, v, 0.0).T, q.T, 0.4))
+    assert r.value(v[0], p[0]).shape == ()
+    np.testing.assert_array_equal(
+        r.value(v[:, None, :], p[0]), cvar_values(v.T, np.broadcast_to(p[0], v.shape).T, 0.4)[:, None]
+    )
+    with pytest.raises(ValueError, match="sum to 1"):
+        r.value(v, p * 1.1)

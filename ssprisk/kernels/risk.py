@@ -20,6 +20,10 @@ the worst case computes :math:`P_{<k}` as numpy's ``cumsum(p) - p`` and its valu
 :math:`\langle q, v\rangle` with the two interleaved accumulators of numpy's ``einsum`` for
 :math:`K \le 7` (beyond, the order differs from einsum's by round-off only).
 
+The public ``CVaR.value`` goes through :func:`cvar_values_checked`, which reads the rows in
+order, checks the common case of the input (as :func:`plainly_valid`) and computes the same
+values in the same pass (the :meth:`ssprisk.RiskMeasure.checked_value_kernel` hook).
+
 EVaR (:func:`evar_columns`) is :class:`ssprisk.EVaR`'s algorithm, its safeguarded Newton
 iteration on :math:`\log z` run column by column instead of on shrinking batches, with numpy's
 pairwise sums over the atoms: on 240,000 random distributions of 2 to 5 atoms the values, roots
@@ -44,8 +48,9 @@ from .levels import pairwise_sum
 _IN2 = types.Array(types.float64, 2, "A", readonly=True)
 _VALUES = types.float64[:](_IN2, _IN2, types.float64)
 _WORST = types.Tuple((types.float64[:], types.float64[:, :]))(_IN2, _IN2, types.float64)
+_CHECKED = types.Tuple((types.float64[:], types.boolean))(_IN2, _IN2, types.float64, types.float64)
 
-__all__ = ["cvar_values", "cvar_worst_case", "plainly_valid", "evar_columns"]
+__all__ = ["cvar_values", "cvar_values_checked", "cvar_worst_case", "plainly_valid", "evar_columns"]
 
 
 #: columns sorted together: the compare-exchanges run across a block, branch-free, in cache
@@ -55,13 +60,7 @@ _BLOCK = 256
 @njit(cache=True)
 def _sorted_block(vT, pT, start, m, vs, ps, order, track):
     """Columns ``start .. start + m`` of the atoms-first ``vT``, ``pT`` into ``vs``, ``ps`` (K, m),
-    sorted by decreasing value down each column, stably; ``order[k, i]`` is the atom at rank k
-    (with ``track``).
-
-    An odd-even transposition network (K rounds of compare-exchanges of neighbours): equal
-    values are never exchanged, so ties keep their order. Each compare-exchange is a select
-    across the block, which vectorizes; a per-column sort would branch on every comparison.
-    """
+    sorted by :func:`_network`; ``order[k, i]`` is the atom at rank k (with ``track``)."""
     K = vT.shape[0]
     for k in range(K):
         for i in range(m):
@@ -69,6 +68,19 @@ def _sorted_block(vT, pT, start, m, vs, ps, order, track):
             ps[k, i] = pT[k, start + i]
             if track:
                 order[k, i] = k
+    _network(vs, ps, order, m, track)
+
+
+@njit(cache=True)
+def _network(vs, ps, order, m, track):
+    """Sort the first ``m`` columns of ``vs`` (K, block) by decreasing value, ``ps`` (and with
+    ``track`` the atoms' ``order``) alongside, stably.
+
+    An odd-even transposition network (K rounds of compare-exchanges of neighbours): equal
+    values are never exchanged, so ties keep their order. Each compare-exchange is a select
+    across the block, which vectorizes; a per-column sort would branch on every comparison.
+    """
+    K = vs.shape[0]
     for r in range(K):
         for a in range(r % 2, K - 1, 2):
             for i in range(m):
@@ -83,6 +95,21 @@ def _sorted_block(vT, pT, start, m, vs, ps, order, track):
                     ox, oy = order[a, i], order[a + 1, i]
                     order[a, i] = oy if swap else ox
                     order[a + 1, i] = ox if swap else oy
+
+
+@njit(cache=True)
+def _fill(vs, ps, m, eps, before, total, out, start):
+    """``out[start + i]``: the CVaR of sorted column ``i < m``, filling p / eps greedily from the
+    largest value on, one accumulation per atom and one division."""
+    before[:m] = 0.0
+    total[:m] = 0.0
+    for k in range(vs.shape[0]):
+        for i in range(m):
+            w = min(ps[k, i], eps - before[i])
+            total[i] += (w if w > 0.0 else 0.0) * vs[k, i]
+            before[i] += ps[k, i]
+    for i in range(m):
+        out[start + i] = total[i] / eps
 
 
 @njit(_VALUES, cache=True)
@@ -106,16 +133,38 @@ def cvar_values(vT, pT, eps):
     for start in range(0, N, _BLOCK):
         m = min(_BLOCK, N - start)
         _sorted_block(vT, pT, start, m, vs, ps, order, False)
-        before[:m] = 0.0
-        total[:m] = 0.0
-        for k in range(K):  # fill p / eps greedily, the largest values first
-            for i in range(m):
-                w = min(ps[k, i], eps - before[i])
-                total[i] += (w if w > 0.0 else 0.0) * vs[k, i]
-                before[i] += ps[k, i]
-        for i in range(m):
-            out[start + i] = total[i] / eps
+        _fill(vs, ps, m, eps, before, total, out, start)
     return out
+
+
+@njit(_CHECKED, cache=True)
+def cvar_values_checked(v, p, eps, tol):
+    r"""``(values, ok)``: :func:`cvar_values` of the rows of the atoms-last ``v``, ``p`` (shape
+    (n, K)), validated in the same pass: ``ok`` is :func:`plainly_valid` (then the values are
+    :func:`cvar_values`', to the bit); when it is False the values are unset, and the caller
+    takes the full checks. Reading the rows in order while it checks them is what makes it
+    faster than the check and the atoms-first kernel one after the other."""
+    N, K = v.shape
+    out = np.empty(N)
+    vs, ps, order = np.empty((K, _BLOCK)), np.empty((K, _BLOCK)), np.empty((K, 0), np.int64)
+    before, total = np.empty(_BLOCK), np.empty(_BLOCK)
+    if N == 0 or K == 0:
+        return out, False
+    for start in range(0, N, _BLOCK):
+        m = min(_BLOCK, N - start)
+        for i in range(m):
+            mass = 0.0
+            for k in range(K):
+                x, q = v[start + i, k], p[start + i, k]
+                if not q > 0.0 or x != x:
+                    return out, False
+                vs[k, i], ps[k, i] = x, q
+                mass += q
+            if not abs(mass - 1.0) <= tol:
+                return out, False
+        _network(vs, ps, order, m, False)
+        _fill(vs, ps, m, eps, before, total, out, start)
+    return out, True
 
 
 @njit(_WORST, cache=True)

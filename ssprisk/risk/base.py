@@ -149,6 +149,11 @@ class RiskMeasure(ABC):
         -------
         ndarray of shape (...)
         """
+        a, b = np.asarray(v), np.asarray(p)
+        if a.dtype == b.dtype == np.float64 and a.shape == b.shape and a.ndim and a.shape[-1]:
+            fast = self.checked_value_kernel(a, b, _PROB_TOL)  # the common case, checked in the same pass
+            if fast is not None:
+                return fast
         v, p = _prepare(v, p)
         return self.value_kernel(np.moveaxis(v, -1, 0), np.moveaxis(p, -1, 0))[0]
 
@@ -220,6 +225,17 @@ class RiskMeasure(ABC):
         """
         val, _, warm = self.worst_case_kernel(np.moveaxis(vT, 0, -1), np.moveaxis(pT, 0, -1), warm)
         return val, warm
+
+    def checked_value_kernel(self, v: np.ndarray, p: np.ndarray, tol: float) -> np.ndarray | None:
+        """:meth:`value_kernel` of float64 arrays ``v``, ``p`` of one shape (..., K), atoms last,
+        validated in the same pass, or None.
+
+        :meth:`value` calls it first: a measure whose value is one compiled pass may check the
+        input's common case there (every probability positive, rows summing to 1 within
+        ``tol``, no NaN) and return the values; None sends :meth:`value` to the full checks and
+        :meth:`value_kernel`. Default: None (CVaR overrides it).
+        """
+        return None
 
     def rounding_scale(self, vT: np.ndarray, pT: np.ndarray) -> np.ndarray:
         r"""A scale :math:`\sigma \ge 0` of the round-off of :meth:`value_kernel` (atoms first,

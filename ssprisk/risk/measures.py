@@ -102,6 +102,15 @@ class CVaR(RiskMeasure):
         K, shape = vT.shape[0], vT.shape[1:]
         return cvar_values(vT.reshape(K, -1), pT.reshape(K, -1), self.eps).reshape(shape), None
 
+    def checked_value_kernel(self, v, p, tol):
+        if self.eps == 1.0:
+            return None
+        from ssprisk.kernels.risk import cvar_values_checked
+
+        K = v.shape[-1]
+        out, ok = cvar_values_checked(v.reshape(-1, K), p.reshape(-1, K), self.eps, tol)
+        return out.reshape(v.shape[:-1]) if ok else None
+
     def rounding_scale(self, vT, pT):
         # the filled atoms carry weight p/eps, exact up to eps; only the atom where the fill
         # stops carries a weight eps - P(above), whose absolute error is up to K eps
