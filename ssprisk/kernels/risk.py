@@ -246,9 +246,10 @@ def _kl_gap(logt, y, p, col, target, buf):
 
 @njit(cache=True, error_model="numpy")  # IEEE division, as numpy's
 def _evar_root(y, p, col, target, t0, rtol, max_iter):
-    """The root t > 0 of KL(q_t || p) = ln(1/eps) of one column: :meth:`ssprisk.EVaR._root`, the
-    safeguarded Newton iteration on log t, column by column (a column left after ``max_iter``
-    steps is bisected until its own bracket is below ``rtol``)."""
+    """The root t > 0 of KL(q_t || p) = ln(1/eps) of one column, by the safeguarded Newton
+    iteration on log t of :class:`ssprisk.EVaR`: bracketed, a step that leaves the bracket goes
+    halfway to its end, 2-cycles are broken at the midpoint from the eighth step on, and a
+    column left after ``max_iter`` steps is bisected until its bracket is below ``rtol``."""
     K = y.shape[0]
     buf = np.empty((3, K))
     for k in range(K):
