@@ -181,7 +181,8 @@ def test_erm_q_values_equal_the_numpy_code(beta, K):
         tilted = w / np.where(w.sum(axis=2, keepdims=True) > 0, w.sum(axis=2, keepdims=True), 1.0)
     Q, S_k, top_k, q_k = erm_q_values(st, succ, p, cost, live, allowed, is_goal, V, beta, True)
     np.testing.assert_array_equal(Q, q)
-    np.testing.assert_array_equal(S_k, S)
+    usable = allowed[st]  # S is only computed (and read) on the usable actions
+    np.testing.assert_array_equal(S_k[usable], S[usable])
     np.testing.assert_array_equal(top_k, top)
     np.testing.assert_array_equal(q_k, tilted)
     assert erm_q_values(st, succ, p, cost, live, allowed, is_goal, V, beta, False)[3].size == 0

@@ -33,7 +33,7 @@ __all__ = ["erm_q_values", "log_min_step"]
 def erm_q_values(st, succ, p, cost, live, allowed, is_goal, V, beta, tilt):
     r"""``(Q, S_sum, top, q)``: the ERM Q-values of the rows ``st``, shape (n, A) (``inf`` on
     unusable actions and where a successor's value is infinite), the sums :math:`S = \sum_k
-    p_k\,\mathrm{expm1}(\beta d_k)` and the maxima :math:`x_{\max}` (which the error bound of
+    p_k\,\mathrm{expm1}(\beta d_k)` (0 on unusable actions) and the maxima :math:`x_{\max}` (which the error bound of
     :meth:`ssprisk.static.exponential.EntropicModel.q_values` needs), and with ``tilt`` the
     tilted distributions :math:`q_k \propto p_k e^{\beta(x_k - x_{\max})}`, shape (n, A, K)
     (else an empty array)."""
@@ -53,15 +53,24 @@ def erm_q_values(st, succ, p, cost, live, allowed, is_goal, V, beta, tilt):
                     x[k] = -np.inf
                 m = max(m, x[k])
             ok = math.isfinite(m)
-            for k in range(K):
-                d = x[k] - m if (live[s, a, k] and ok) else 0.0
-                terms[k] = p[s, a, k] * math.expm1(beta * d)
-            total = pairwise_sum(terms, K)
-            S_sum[i, a], top[i, a] = total, m
-            Q[i, a] = m + math.log1p(total) / beta if (ok and allowed[s, a]) else np.inf
+            top[i, a] = m
+            if allowed[s, a]:
+                for k in range(K):
+                    d = x[k] - m if (live[s, a, k] and ok) else 0.0
+                    # expm1(0) = 0 exactly: the maximal and the null atoms need no call
+                    terms[k] = p[s, a, k] * math.expm1(beta * d) if d != 0.0 else p[s, a, k] * 0.0
+                total = pairwise_sum(terms, K)
+                S_sum[i, a] = total
+                Q[i, a] = m + math.log1p(total) / beta if ok else np.inf
+            else:  # Q is inf, and its S is never read
+                S_sum[i, a], Q[i, a] = 0.0, np.inf
             if tilt:
                 for k in range(K):
-                    terms[k] = p[s, a, k] * math.exp(beta * (x[k] - m)) if (live[s, a, k] and ok) else 0.0
+                    if live[s, a, k] and ok:
+                        d = x[k] - m
+                        terms[k] = p[s, a, k] * math.exp(beta * d) if d != 0.0 else p[s, a, k] * 1.0
+                    else:
+                        terms[k] = 0.0
                 mass = pairwise_sum(terms, K)
                 mass = mass if mass > 0.0 else 1.0
                 for k in range(K):
@@ -79,17 +88,20 @@ def log_min_step(st, succ, logp, cost, is_goal, y, beta, allowed, out):
         s = st[i]
         best = np.inf
         for a in range(A):
+            if not allowed[s, a]:
+                continue
             m = -np.inf
             for k in range(K):
                 t = succ[s, a, k]
                 z[k] = logp[s, a, k] + beta * cost[s, a, k] + (-np.inf if is_goal[t] else y[t])
                 m = max(m, z[k])
             if math.isfinite(m):
-                for k in range(K):
-                    terms[k] = math.exp(z[k] - m)
+                for k in range(K):  # exp(0) = 1 and exp(-inf) = 0 exactly: no call for those
+                    d = z[k] - m
+                    terms[k] = 1.0 if d == 0.0 else (0.0 if d == -np.inf else math.exp(d))
                 lse = m + math.log(pairwise_sum(terms, K))
             else:
                 lse = -np.inf
-            if allowed[s, a] and lse < best:
+            if lse < best:
                 best = lse
         out[s] = best
