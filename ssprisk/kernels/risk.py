@@ -229,15 +229,15 @@ def plainly_valid(v, p, tol):
 
 
 @njit(cache=True, error_model="numpy")  # IEEE division, as numpy's
-def _kl_gap(logt, y, p, col, target, buf):
-    """KL(q_t || p) - ln(1/eps) and its derivative in log t, for column ``col`` of (K, n) arrays
-    (``buf``: scratch of shape (3, K))."""
+def _kl_gap(logt, y, p, target, buf):
+    """KL(q_t || p) - ln(1/eps) and its derivative in log t, for one distribution ``y``, ``p``
+    (shape (K,); ``buf``: scratch of shape (3, K))."""
     t = math.exp(logt)
     K = y.shape[0]
     for k in range(K):
-        w = p[k, col] * math.exp(t * y[k, col])  # y <= 0 and t > 0: no overflow
-        buf[0, k], buf[1, k] = w, w * y[k, col]
-        buf[2, k] = buf[1, k] * y[k, col]
+        w = p[k] * math.exp(t * y[k])  # y <= 0 and t > 0: no overflow
+        buf[0, k], buf[1, k] = w, w * y[k]
+        buf[2, k] = buf[1, k] * y[k]
     Z = pairwise_sum(buf[0], K)
     m = pairwise_sum(buf[1], K) / Z
     var = max(pairwise_sum(buf[2], K) / Z - m * m, 0.0)
@@ -245,16 +245,16 @@ def _kl_gap(logt, y, p, col, target, buf):
 
 
 @njit(cache=True, error_model="numpy")  # IEEE division, as numpy's
-def _evar_root(y, p, col, target, t0, rtol, max_iter):
-    """The root t > 0 of KL(q_t || p) = ln(1/eps) of one column, by the safeguarded Newton
+def _evar_root(y, p, target, t0, rtol, max_iter):
+    """The root t > 0 of KL(q_t || p) = ln(1/eps) of one distribution (shape (K,)), by the safeguarded Newton
     iteration on log t of :class:`ssprisk.EVaR`: bracketed, a step that leaves the bracket goes
     halfway to its end, 2-cycles are broken at the midpoint from the eighth step on, and a
     column left after ``max_iter`` steps is bisected until its bracket is below ``rtol``."""
     K = y.shape[0]
     buf = np.empty((3, K))
     for k in range(K):
-        buf[0, k] = p[k, col] * y[k, col]
-        buf[1, k] = buf[0, k] * y[k, col]
+        buf[0, k] = p[k] * y[k]
+        buf[1, k] = buf[0, k] * y[k]
     mean = pairwise_sum(buf[0], K)
     var_p = max(pairwise_sum(buf[1], K) - mean**2, 1e-300)
     guess = math.log(math.sqrt(2.0 * target / var_p))  # KL ~ t^2 var / 2 for small t
@@ -263,7 +263,7 @@ def _evar_root(y, p, col, target, t0, rtol, max_iter):
     logt = min(max(guess, -59.0), 79.0)
     lo, hi, prev, flips = -60.0, 80.0, np.nan, 0
     for it in range(max_iter):
-        g, dg = _kl_gap(logt, y, p, col, target, buf)
+        g, dg = _kl_gap(logt, y, p, target, buf)
         if g < 0:
             lo = logt
         if g > 0:
@@ -288,7 +288,7 @@ def _evar_root(y, p, col, target, t0, rtol, max_iter):
         mid = 0.5 * (lo + hi)
         if hi - lo <= rtol:
             break
-        g, _ = _kl_gap(mid, y, p, col, target, buf)
+        g, _ = _kl_gap(mid, y, p, target, buf)
         if g < 0:
             lo = mid
         if g > 0:
@@ -310,31 +310,31 @@ def evar_columns(vT, pT, eps, rtol, max_iter, hint, want_q):
     target, log_eps = -math.log(eps), math.log(eps)
     value, root = np.empty(N), np.full(N, np.nan)
     q = np.zeros((K, N if want_q else 0))
-    y, p, buf = np.empty((K, 1)), np.empty((K, 1)), np.empty(K)
+    y, p, buf = np.empty(K), np.empty(K), np.empty(K)
     for n in range(N):
         vmax, vmin = -np.inf, np.inf
         for k in range(K):
             if pT[k, n] > 0:
                 vmax, vmin = max(vmax, vT[k, n]), min(vmin, vT[k, n])
         for k in range(K):
-            buf[k] = pT[k, n] if pT[k, n] > 0 and vT[k, n] == vmax else 0.0
+            buf[k] = pT[k, n] if pT[k, n] > 0 and vT[k, n] == vmax else 0.0  # p on the maximal atoms
         at_max = pairwise_sum(buf, K)
         value[n] = vmax
         if eps <= at_max or vmax == vmin:  # the infimum is not attained: the maximum, q on it
             if want_q:
                 for k in range(K):
-                    q[k, n] = (pT[k, n] if pT[k, n] > 0 and vT[k, n] == vmax else 0.0) / max(at_max, 1e-300)
+                    q[k, n] = buf[k] / max(at_max, 1e-300)
             continue
         r = vmax - vmin
         for k in range(K):
-            p[k, 0] = pT[k, n]
-            y[k, 0] = (vT[k, n] - vmax) / r if pT[k, n] > 0 else -1.0
-        t = _evar_root(y, p, 0, target, hint[n] * r, rtol, max_iter)
+            p[k] = pT[k, n]
+            y[k] = (vT[k, n] - vmax) / r if pT[k, n] > 0 else -1.0
+        t = _evar_root(y, p, target, hint[n] * r, rtol, max_iter)
         root[n] = t / r
         value[n] = vmax + r * ((_log_mgf(t, y, p, buf) - log_eps) / t)
         if want_q:
             for k in range(K):
-                buf[k] = p[k, 0] * math.exp(t * y[k, 0])
+                buf[k] = p[k] * math.exp(t * y[k])
             Z = pairwise_sum(buf, K)
             for k in range(K):
                 q[k, n] = buf[k] / Z
@@ -343,17 +343,17 @@ def evar_columns(vT, pT, eps, rtol, max_iter, hint, want_q):
 
 @njit(cache=True, error_model="numpy")  # IEEE division, as numpy's
 def _log_mgf(t, y, p, buf):
-    """log E_p exp(t y) of column 0: log1p(E_p expm1(t y)) for t < 1 (full relative accuracy),
+    """log E_p exp(t y) of one distribution (shape (K,)): log1p(E_p expm1(t y)) for t < 1 (full relative accuracy),
     the log-sum-exp shifted by its maximum beyond (no underflow); ``buf``: scratch of shape (K,)."""
     K = y.shape[0]
     if t < 1.0:
         for k in range(K):
-            buf[k] = p[k, 0] * math.expm1(t * y[k, 0])
+            buf[k] = p[k] * math.expm1(t * y[k])
         return math.log1p(pairwise_sum(buf, K))
     lmax = -np.inf
     for k in range(K):
-        if p[k, 0] > 0:
-            lmax = max(lmax, math.log(p[k, 0]) + t * y[k, 0])
+        if p[k] > 0:
+            lmax = max(lmax, math.log(p[k]) + t * y[k])
     for k in range(K):
-        buf[k] = math.exp(math.log(p[k, 0]) + t * y[k, 0] - lmax) if p[k, 0] > 0 else 0.0
+        buf[k] = math.exp(math.log(p[k]) + t * y[k] - lmax) if p[k] > 0 else 0.0
     return lmax + math.log(pairwise_sum(buf, K))
