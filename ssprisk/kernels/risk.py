@@ -152,6 +152,8 @@ def cvar_values_checked(v, p, eps, tol):
         return out, False
     for start in range(0, N, _BLOCK):
         m = min(_BLOCK, N - start)
+        # plainly_valid's check, fused with the copy (a shared helper, a second pass over each
+        # row, measured 20% slower on 10^6 rows)
         for i in range(m):
             mass = 0.0
             for k in range(K):
