@@ -101,18 +101,15 @@ def push_mass(y, succ, prob, steps, g, pending):
     r"""Move the mass ``y`` (shape (S,)) at cost level ``g`` along the policy's rows ``succ``,
     ``prob``, ``steps`` (shape (S, K)) to the levels ``g + steps`` of the ring ``pending``
     (shape (ring, S)), states in increasing order and atoms in their order (``np.add.at``'s
-    order, to the bit); free and null atoms stay. Returns the mass moved."""
+    order, to the bit); free and null atoms stay."""
     ring = pending.shape[0]
     S, K = succ.shape
-    moved = 0.0
     for s in range(S):
         if y[s] > 0.0:
             for k in range(K):
                 flow = y[s] * prob[s, k]
                 if steps[s, k] > 0 and flow > 0.0:
                     pending[(g + steps[s, k]) % ring, succ[s, k]] += flow
-                    moved += flow
-    return moved
 
 
 @njit(cache=True)

@@ -71,14 +71,17 @@ class EntropicModel:
         :math:`\beta`, where the plain log-sum-exp loses :math:`u/\beta`. With ``with_error``, also
         a bound on the relative error of :math:`e^{\beta(Q - V(s))}` (the ratio the certificates
         use): :math:`4u\beta(|x_\max| + |V(s)|) + ((K + 2)u + u|\log(1+S)|)/(1 + S)`."""
-        from ssprisk.kernels.entropic import erm_q_values  # compiled: loads numba on first use
-
         st = self.states if states is None else states
-        q, S, top, _ = erm_q_values(st, self.succ, self.p, self.cost, self.live, self.allowed, self.is_goal, V, beta,
-                                    False)  # fmt: skip
+        q, S, top, _ = self._erm_kernel(V, beta, st, tilt=False)
         if not with_error:
             return q
         return q, self._q_error(V, beta, st, S, top, q)
+
+    def _erm_kernel(self, V, beta, st, *, tilt: bool):
+        """:func:`ssprisk.kernels.entropic.erm_q_values` on the rows ``st``: ``(Q, S, top, q)``."""
+        from ssprisk.kernels.entropic import erm_q_values  # compiled: loads numba on first use
+
+        return erm_q_values(st, self.succ, self.p, self.cost, self.live, self.allowed, self.is_goal, V, beta, tilt)
 
     def _q_error(self, V, beta, st, S, top, q):
         """The relative error bound of :meth:`q_values` (see there), from the kernel's sums and maxima."""
@@ -113,10 +116,7 @@ class EntropicModel:
         (n, A), (n, A, K), (n, A): :math:`R_a - 1` (``inf`` on unusable actions or infinite
         successors), the tilted distributions over the atoms, and the relative error of the
         computed :math:`R_a`."""
-        from ssprisk.kernels.entropic import erm_q_values
-
-        Q, S, top, q = erm_q_values(states, self.succ, self.p, self.cost, self.live, self.allowed, self.is_goal, V,
-                                    beta, True)  # fmt: skip
+        Q, S, top, q = self._erm_kernel(V, beta, states, tilt=True)
         err = self._q_error(V, beta, states, S, top, Q)
         with np.errstate(invalid="ignore", over="ignore"):
             gap = np.where(np.isfinite(Q), np.expm1(beta * (Q - V[states][:, None])), np.inf)
