@@ -5,6 +5,11 @@ are bitwise where that holds (the CVaR value for every width, the worst case for
 to round-off elsewhere; the closed form of CVaR is checked independently in test_risk.py.
 """
 
+import os
+import signal
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -287,3 +292,43 @@ def test_cvar_value_takes_the_checked_pass_and_the_full_checks_alike():
     )
     with pytest.raises(ValueError, match="sum to 1"):
         r.value(v, p * 1.1)
+
+
+HELD_BACK = """
+import signal
+from numba.extending import overload
+from ssprisk.kernels._jit import kernel
+
+def interrupt():
+    pass
+
+@overload(interrupt)
+def _interrupt_while_typing():
+    signal.raise_signal(signal.SIGINT)  # Ctrl-C in the middle of a compilation
+    return lambda: None
+
+def twice(x):
+    interrupt()
+    return 2.0 * x
+
+k = kernel()(twice)
+try:
+    k(1.5)
+    print("no interrupt")
+except KeyboardInterrupt:
+    print("interrupted after", len(k.signatures), "signature(s)")
+print(k(1.5))
+"""
+
+
+def test_a_ctrl_c_during_compilation_is_held_back_until_the_kernel_is_compiled(tmp_path):
+    """A SIGINT inside numba's compilation (here from the typing of an overload; in practice in
+    an LLVM callback, where it was dropped and numba then failed) is raised right after the
+    compilation ends: the kernel is usable, and the interrupt still arrives."""
+    script = tmp_path / "held_back.py"  # numba caches functions of files only
+    script.write_text(HELD_BACK, encoding="utf-8")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))  # an empty cache: the call compiles
+    res = subprocess.run([sys.executable, str(script)], env=env, capture_output=True, text=True, timeout=120,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # fmt: skip
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.stdout.split("\n")[:2] == ["interrupted after 1 signature(s)", "3.0"]

@@ -11,7 +11,7 @@ as an independent reference.
 
 The modules import numba at their top, so they are *heavy* (``docs/architecture.md``): the
 units above import them inside the functions that call them, and ``import ssprisk`` does not
-load numba. Every kernel is ``@njit(cache=True)``: the first call in a fresh checkout compiles
+load numba. Every kernel is compiled with ``cache=True``: the first call in a fresh checkout compiles
 it, later processes load it from ``__pycache__`` (or numba's user cache where that folder is
 read-only); a process pays about 0.8 s once for numba itself and its first cached kernel
 (``benchmarks/compile.py`` measures both). The kernels are written to do the floating-point
@@ -19,5 +19,8 @@ operations of the numpy code they replace in the same order, so their results ar
 the last bit (``tests/test_kernels.py`` checks it on random input, against that numpy code; the
 exceptions are named in each module).
 
-This unit imports nothing from ssprisk.
+Each is declared with ``@kernel`` (``ssprisk.kernels._jit``): ``@njit(cache=True)`` whose
+compilations and cache loads hold SIGINT and SIGTERM back, since a Ctrl-C inside one of numba's
+LLVM callbacks is dropped and leaves the kernel broken. This unit imports only
+:mod:`ssprisk.runtime` (for :func:`~ssprisk.runtime.processes.deferred_signals`).
 """

@@ -22,14 +22,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from ._jit import kernel
 from .levels import pairwise_sum
 
 __all__ = ["erm_q_values", "log_min_step"]
 
 
-@njit(cache=True)
+@kernel()
 def erm_q_values(st, succ, p, cost, live, allowed, is_goal, V, beta, tilt):
     r"""``(Q, S_sum, top, q)``: the ERM Q-values of the rows ``st``, shape (n, A) (``inf`` on
     unusable actions and where a successor's value is infinite), the sums :math:`S = \sum_k
@@ -78,7 +78,7 @@ def erm_q_values(st, succ, p, cost, live, allowed, is_goal, V, beta, tilt):
     return Q, S_sum, top, q
 
 
-@njit(cache=True)
+@kernel()
 def log_min_step(st, succ, logp, cost, is_goal, y, beta, allowed, out):
     r"""``out[s] = log min_a sum_k p_k e^{beta c_k + y(s'_k)}`` on the rows ``st`` (goal atoms
     dropped; ``inf`` where no action is allowed), written into ``out`` (shape (S,))."""

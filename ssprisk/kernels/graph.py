@@ -11,12 +11,13 @@ integers (or :math:`+\infty`), so the result is the numpy code's exactly.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from ._jit import kernel
 
 __all__ = ["longest_paths"]
 
 
-@njit(cache=True)
+@kernel()
 def longest_paths(out_degree, back_indptr, back_indices):
     """``h`` (float64, shape (S,)) from the number of distinct successors of each state and the
     reversed graph in CSR form (``back_indices[back_indptr[s]:back_indptr[s + 1]]`` are the

@@ -17,7 +17,9 @@ code's to the last bit.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, types
+from numba import types
+
+from ._jit import kernel
 
 __all__ = ["pairwise_sum", "level_step", "push_mass", "free_step_mass"]
 
@@ -28,7 +30,7 @@ _B2 = types.Array(types.boolean, 2, "A", readonly=True)
 _STEP = types.Tuple((types.float64[::1], types.int64[::1]))(_F1, _I3, _F3, _B2, types.float64, types.boolean)
 
 
-@njit(cache=True)
+@kernel()
 def pairwise_sum(x, n):
     """numpy's ``add.reduce`` of ``x[:n]`` along a contiguous axis, in its order, for n < 128
     (beyond, sequential: numpy would recurse, which changes only the round-off)."""
@@ -56,7 +58,7 @@ def pairwise_sum(x, n):
     return res
 
 
-@njit(_STEP, cache=True)
+@kernel(_STEP)
 def level_step(flat, gather, weight, allowed, worst, maximize):
     r"""The level's optimal value and first optimal action at every state.
 
@@ -96,7 +98,7 @@ def level_step(flat, gather, weight, allowed, worst, maximize):
     return value, action
 
 
-@njit(cache=True)  # compiled per index dtype on first use
+@kernel()  # compiled per index dtype on first use
 def push_mass(y, succ, prob, steps, g, pending):
     r"""Move the mass ``y`` (shape (S,)) at cost level ``g`` along the policy's rows ``succ``,
     ``prob``, ``steps`` (shape (S, K)) to the levels ``g + steps`` of the ring ``pending``
@@ -112,7 +114,7 @@ def push_mass(y, succ, prob, steps, g, pending):
                     pending[(g + steps[s, k]) % ring, succ[s, k]] += flow
 
 
-@njit(cache=True)
+@kernel()
 def free_step_mass(x, succ, prob, steps, absorbing):
     r"""``x`` plus the mass its free atoms (``steps == 0``) carry on, one step, from every state
     that holds mass and is not ``absorbing``: the cost level's mass where free steps lead only

@@ -39,8 +39,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, types
+from numba import types
 
+from ._jit import kernel
 from .levels import pairwise_sum
 
 # Explicit signatures over read-only arrays of any layout, which every float64 array matches:
@@ -57,7 +58,7 @@ __all__ = ["cvar_values", "cvar_values_checked", "cvar_worst_case", "plainly_val
 _BLOCK = 256
 
 
-@njit(cache=True)
+@kernel()
 def _sorted_block(vT, pT, start, m, vs, ps, order, track):
     """Columns ``start .. start + m`` of the atoms-first ``vT``, ``pT`` into ``vs``, ``ps`` (K, m),
     sorted by :func:`_network`; ``order[k, i]`` is the atom at rank k (with ``track``)."""
@@ -71,7 +72,7 @@ def _sorted_block(vT, pT, start, m, vs, ps, order, track):
     _network(vs, ps, order, m, track)
 
 
-@njit(cache=True)
+@kernel()
 def _network(vs, ps, order, m, track):
     """Sort the first ``m`` columns of ``vs`` (K, block) by decreasing value, ``ps`` (and with
     ``track`` the atoms' ``order``) alongside, stably.
@@ -97,7 +98,7 @@ def _network(vs, ps, order, m, track):
                     order[a + 1, i] = ox if swap else oy
 
 
-@njit(cache=True)
+@kernel()
 def _fill(vs, ps, m, eps, before, total, out, start):
     """``out[start + i]``: the CVaR of sorted column ``i < m``, filling p / eps greedily from the
     largest value on, one accumulation per atom and one division."""
@@ -112,7 +113,7 @@ def _fill(vs, ps, m, eps, before, total, out, start):
         out[start + i] = total[i] / eps
 
 
-@njit(_VALUES, cache=True)
+@kernel(_VALUES)
 def cvar_values(vT, pT, eps):
     r""":math:`\mathrm{CVaR}_\varepsilon` of each column of the atoms-first ``vT``, ``pT``.
 
@@ -137,7 +138,7 @@ def cvar_values(vT, pT, eps):
     return out
 
 
-@njit(_CHECKED, cache=True)
+@kernel(_CHECKED)
 def cvar_values_checked(v, p, eps, tol):
     r"""``(values, ok)``: :func:`cvar_values` of the rows of the atoms-last ``v``, ``p`` (shape
     (n, K)), validated in the same pass: ``ok`` is :func:`plainly_valid` (then the values are
@@ -169,7 +170,7 @@ def cvar_values_checked(v, p, eps, tol):
     return out, True
 
 
-@njit(_WORST, cache=True)
+@kernel(_WORST)
 def cvar_worst_case(v, p, eps):
     r"""The CVaR value :math:`\langle q^\star, v\rangle` and maximizer :math:`q^\star` of each row.
 
@@ -211,7 +212,7 @@ def cvar_worst_case(v, p, eps):
     return value, q
 
 
-@njit(types.boolean(_IN2, _IN2, types.float64), cache=True)
+@kernel(types.boolean(_IN2, _IN2, types.float64))
 def plainly_valid(v, p, tol):
     """Whether every probability of the (n, K) ``p`` is positive, every row sums to 1 within
     ``tol`` and no value of ``v`` is NaN: the common case of the public API's validation, in
@@ -230,7 +231,7 @@ def plainly_valid(v, p, tol):
     return True
 
 
-@njit(cache=True, error_model="numpy")  # IEEE division, as numpy's
+@kernel(error_model="numpy")  # IEEE division, as numpy's
 def _kl_gap(logt, y, p, target, buf):
     """KL(q_t || p) - ln(1/eps) and its derivative in log t, for one distribution ``y``, ``p``
     (shape (K,); ``buf``: scratch of shape (3, K))."""
@@ -246,7 +247,7 @@ def _kl_gap(logt, y, p, target, buf):
     return t * m - math.log(Z) - target, t * t * var
 
 
-@njit(cache=True, error_model="numpy")  # IEEE division, as numpy's
+@kernel(error_model="numpy")  # IEEE division, as numpy's
 def _evar_root(y, p, target, t0, rtol, max_iter):
     """The root t > 0 of KL(q_t || p) = ln(1/eps) of one distribution (shape (K,)), by the safeguarded Newton
     iteration on log t of :class:`ssprisk.EVaR`: bracketed, a step that leaves the bracket goes
@@ -300,7 +301,7 @@ def _evar_root(y, p, target, t0, rtol, max_iter):
     return math.exp(mid)
 
 
-@njit(cache=True, error_model="numpy")  # IEEE division, as numpy's
+@kernel(error_model="numpy")  # IEEE division, as numpy's
 def evar_columns(vT, pT, eps, rtol, max_iter, hint, want_q):
     r"""``(value, q, root)`` of :math:`\mathrm{EVaR}_\varepsilon` for each column of the atoms-first
     ``vT``, ``pT`` (shape (K, n), trusted), ``0 < eps < 1``: the algorithm of :class:`ssprisk.EVaR`
@@ -343,7 +344,7 @@ def evar_columns(vT, pT, eps, rtol, max_iter, hint, want_q):
     return value, q, root
 
 
-@njit(cache=True, error_model="numpy")  # IEEE division, as numpy's
+@kernel(error_model="numpy")  # IEEE division, as numpy's
 def _log_mgf(t, y, p, buf):
     """log E_p exp(t y) of one distribution (shape (K,)): log1p(E_p expm1(t y)) for t < 1 (full relative accuracy),
     the log-sum-exp shifted by its maximum beyond (no underflow); ``buf``: scratch of shape (K,)."""
