@@ -169,3 +169,19 @@ def test_frozen_lake_8x8_done_when():
     sol = solve_constrained(ssp, "e", {"P(failure)": 0.05})
     assert sol.status == "optimal" and sol.value == pytest.approx(ref.value - 0.95, rel=1e-9)
     assert sol.outcomes["failure"] == pytest.approx(0.05, abs=1e-9)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_pareto_vertices_lie_on_the_brute_force_envelope(seed):
+    model = random_model(seed, outcome_costs=False)
+    ssp = to_ssp(model)
+    assert brute_force(model, 1.0).feasible  # the random models have a proper policy
+    front = ssprisk.pareto(ssp, "e", "P(failure)")
+    assert np.all(np.diff(front.G) > 0) and np.all(np.diff(front.F) < 0)  # safer costs more
+    assert np.all(np.diff(front.multipliers) <= 1e-9 * max(1.0, float(front.multipliers.max(initial=0))))  # convex
+    for g, f in zip(front.G, front.F, strict=True):  # every vertex is the optimum at its own bound
+        assert brute_force(model, float(g) + 1e-12).value == pytest.approx(f, rel=1e-8, abs=1e-10)
+    mids = (front.G[:-1] + front.G[1:]) / 2 if front.G.size > 1 else front.G
+    for d in [*mids, front.G[0] - 1e-3, 1.0]:  # between vertices the curve is linear; below the least, inf
+        ref = brute_force(model, float(d))
+        assert front.value_at(d) == (pytest.approx(ref.value, rel=1e-8, abs=1e-10) if ref.feasible else np.inf)

@@ -119,3 +119,32 @@ def test_second_costs_with_outcome_costs_are_checked():
         solve_constrained(ssp, "e", {"e[energy]": 2.0}, costs={"energy": (energy, np.ones(3))})
     with pytest.raises(ValueError, match=r"constraint 'cvar:0\.0': CVaR: the tail mass"):
         solve_constrained(ssp, "e", {"cvar:0.0": 2.0})
+
+
+# from home: crash (P = 1, cost 1), get lost (P = 1, cost 1), or dock (cost 10). Each bound alone can be met
+# (P(crash) <= 0.2: get lost; e <= 5: crash), but docking w.p. w gives P(crash) + P(lost) = 1 - w <= 0.4
+# only for w >= 0.6, and then e = 1 + 9 w >= 6.4 > 5: infeasible jointly, which no single bound shows
+JOINT = [("home", "crash", "wall", 1.0, 1.0), ("home", "wander", "lost", 1.0, 1.0), ("home", "dock", "dock", 1.0, 10.0)]
+
+
+def test_joint_infeasibility_is_certified_by_farkas_weights():
+    ssp = SSP.from_transitions(JOINT, start="home", goal="dock", failure="wall", outcomes={"lost": ["lost"]})
+    bounds = {"P(failure)": 0.2, "P(lost)": 0.2, "e": 5.0}
+    for spec, bound in bounds.items():  # each alone: optimal
+        assert solve_constrained(ssp, "e", {spec: bound}, method="lp").status == "optimal"
+    sol = solve_constrained(ssp, "e", bounds, on_failure="return")
+    assert sol.status == "infeasible" and "jointly (with weights" in sol.message and "certified" in sol.message
+    assert all(r.least <= r.bound and not r.holds for r in sol.constraints)
+    with pytest.raises(InfeasibleError, match="jointly"):
+        solve_constrained(ssp, "e", bounds)
+    # at e <= 6.4 the bounds meet at one policy (dock w.p. 0.6): feasible, the least cost 6.4
+    sol = solve_constrained(ssp, "e", {**bounds, "e": 6.4 + 1e-9}, method="lp")
+    assert sol.status == "optimal" and sol.value == pytest.approx(6.4, rel=1e-8)
+    assert all(r.holds for r in sol.constraints)
+
+
+def test_a_row_holds_only_when_its_certified_upper_end_is_within_the_bound():
+    ssp = SSP.from_transitions(DOCK, start="home", goal="dock", failure="crash")
+    sol = solve_constrained(ssp, "e", {"P(failure)": 0.05})
+    (row,) = sol.constraints
+    assert row.holds and row.active and row.value + row.error <= 0.05 + 1e-8

@@ -202,7 +202,7 @@ def _print_answer(sol, given: list[GivenConstraint]) -> None:
     for g, r in constraint_rows(sol, given):
         state = "active" if r.active else "inactive"
         print(f"constraint {g.spec} <= {g.bound:g}{checked_as(g)}: {r.value:.10g} (certified error {r.error:.1e}), "
-              f"{state}" + ("" if r.holds else ", VIOLATED as evaluated"))  # fmt: skip
+              f"{state}" + ("" if r.holds else ", NOT certified within its bound"))  # fmt: skip
     shown = ", ".join(f"{name} {p:.10g}" for name, p in sol.outcomes.items())
     print(f"outcome probabilities from the start (exact): {shown}")
 

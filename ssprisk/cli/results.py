@@ -34,7 +34,7 @@ the constrained objective, is version 2's layout of nested and static risk):
 ``dual_bound``, ``multipliers``, ``constraints``, ``outcomes``, ``randomized`` (constrained)
     The certified lower bound on the optimum and the Lagrange multipliers; each constraint as
     given (``text``, ``spec``, ``bound``) with the ``value`` the policy attains, its certified
-    ``error``, ``active``, and for an infeasible problem ``least`` (the least value a policy was
+    ``error``, ``active``, ``holds`` (certified within the bound), and for an infeasible problem ``least`` (the least value a policy was
     found to attain) and ``least_lower`` (a certified lower bound on it); the policy's exact
     outcome probabilities from the start; where it randomizes, ``[state label, units left or
     null, [probabilities]]``.
@@ -125,7 +125,7 @@ def _constraint(given, row) -> dict:
     quantity the solver bounded when it is another, e.g. ``"P(C > 40) <= 0.1"`` for ``var:0.1<=40``)."""
     return {"text": None if given is None else given.text, "spec": row.spec, "bound": row.bound,
             "checked_as": solved_as(row.spec, row.bound), "value": row.value, "error": row.error,
-            "active": row.active, "least": row.least, "least_lower": row.least_lower}  # fmt: skip
+            "active": row.active, "holds": row.holds, "least": row.least, "least_lower": row.least_lower}  # fmt: skip
 
 
 def _constrained_document(ssp: SSP, sol: ConstrainedSolution, model: str, given) -> dict:

@@ -334,7 +334,7 @@ def _without_the_scan(ssp: SSP, measure, tail: Constraint, linear: list, scale: 
         lo, hi = ev.stats.bracket if ev.stats.bracket is not None else (ev.value, ev.value)
         if ev.status == OPTIMAL and hi <= tail.bound + slack:
             row = ConstraintValue(tail.spec, tail.bound, float(hi), max(float(hi - lo), 0.0),
-                                  bool(hi >= tail.bound - slack))  # fmt: skip
+                                  bool(hi >= tail.bound - slack), holds=True)  # fmt: skip
             rows, mult = list(relaxed.constraints), list(relaxed.multipliers)
             rows.insert(tail_at, row)
             mult.insert(tail_at, 0.0)  # a bound the relaxed optimum meets costs nothing
@@ -434,10 +434,8 @@ def _budget_answer(ssp, measure, model, best, cand, dual, work, tail, linear, s,
         else:  # VaR <= b is solved as P(C > b) <= eps; its row reports the VaR itself
             rows.append(_var_row(ssp, tail, policy, last, s))
         rows.insert(tail_at, rows.pop())  # back where it was given
-    # the rule of finish: the value's upper end within the bound's slack (a tail row's value is its upper end)
-    ends = [r.value if tail is not None and i == tail_at else r.value + r.error for i, r in enumerate(rows)]
-    feasible = aug.status != INFEASIBLE and all(e <= r.bound + slack_of(c, s.tol)
-                                                for e, r, c in zip(ends, rows, given, strict=True))  # fmt: skip
+    # the rule of finish (ConstraintValue.holds): the linear rows come from finish, the tail row from its own
+    feasible = aug.status != INFEASIBLE and all(r.holds for r in rows)
     status = OPTIMAL if aug.status == OPTIMAL and feasible and gap <= s.tol else OPTIMAL_INACCURATE
     J = np.full(ssp.n_states, np.nan)
     J[ssp.start] = value
@@ -463,7 +461,8 @@ def _cvar_row(ssp: SSP, tail: Constraint, policy: StaticPolicy, ru: float, ru_er
     value = min(float(hi), ru + ru_error)  # both are upper bounds; the RU one is what the bound holds
     error = max(value - float(lo), 0.0)
     slack = slack_of(tail, s.tol)
-    return ConstraintValue(tail.spec, tail.bound, value, error, bool(value >= tail.bound - slack))
+    return ConstraintValue(tail.spec, tail.bound, value, error, bool(value >= tail.bound - slack),
+                           holds=bool(value <= tail.bound + slack))  # fmt: skip
 
 
 def _var_row(ssp: SSP, tail: Constraint, policy: StaticPolicy, over: ConstraintValue, s) -> ConstraintValue:
@@ -474,7 +473,8 @@ def _var_row(ssp: SSP, tail: Constraint, policy: StaticPolicy, over: ConstraintV
     ev = evaluate_static(ssp, tail.risk, policy, tol=s.tol, on_failure="return")
     lo, hi = ev.stats.bracket if ev.stats.bracket is not None else (ev.value, ev.value)
     value = float(hi)
-    return ConstraintValue(tail.spec, tail.bound, value, max(value - float(lo), 0.0), bool(over.active))
+    return ConstraintValue(tail.spec, tail.bound, value, max(value - float(lo), 0.0), bool(over.active),
+                           holds=bool(value <= tail.bound + slack_of(tail, s.tol)))  # fmt: skip
 
 
 def _reraise(sol, s):

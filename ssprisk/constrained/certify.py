@@ -44,7 +44,8 @@ def certify_policy(ssp: SSP, pi: np.ndarray, f: Functional, cons, tol: float):
     s0, k = ssp.start, len(cons)
     vals, errs = ev.values[:, s0], ev.bounds
     rows = [ConstraintValue(c.spec, c.bound, float(vals[1 + i]), float(errs[1 + i]),
-                            bool(vals[1 + i] >= c.bound - slack_of(c, tol)))
+                            bool(vals[1 + i] >= c.bound - slack_of(c, tol)),
+                            holds=bool(vals[1 + i] + errs[1 + i] <= c.bound + slack_of(c, tol)))
             for i, c in enumerate(cons)]  # fmt: skip
     outcomes = {o.name[2:-1]: float(v) for o, v in zip(outs, vals[1 + k :], strict=True)}
     if not ev.proper[s0]:
@@ -66,7 +67,8 @@ def finish(ssp: SSP, measure, f: Functional, cons: list, cand: Candidate, s: Con
         broken = [f"{r.spec} <= {r.bound:g}: the least any policy attains is {r.least:.6g}"
                   + (" (certified)" if r.least_lower > r.bound else f" (certified only >= {r.least_lower:.6g})")
                   for r in rows if r.least > r.bound]  # fmt: skip
-        msg = "no proper policy meets the constraints: " + ("; ".join(broken) or "jointly (the LP is infeasible)")
+        jointly = f"jointly ({cand.farkas}: certified)" if cand.farkas is not None else "jointly (the LP is infeasible)"
+        msg = "no proper policy meets the constraints: " + ("; ".join(broken) or jointly)
         sol = ConstrainedSolution(J=J, policy=None, status=INFEASIBLE, risk=measure, message=msg,
                                   stats=ConstrainedStats(**stats), settings=s, wall_time=time.perf_counter() - t0,
                                   start=ssp.start, constraints=rows, method=cand.method, **labels, **extra)  # fmt: skip
@@ -81,7 +83,7 @@ def finish(ssp: SSP, measure, f: Functional, cons: list, cand: Candidate, s: Con
     # an inconsistency in the method, never an answer to certify
     consistent = np.isfinite(F) and (F + F_err) / max(abs(F), floor) >= cand.dual_bound / max(abs(F), floor) - s.tol
     gap = max(gap, 0.0)
-    feasible = all(r.value + r.error <= r.bound + slack_of(c, s.tol) for r, c in zip(rows, cons, strict=True))
+    feasible = all(r.holds for r in rows)
     status = OPTIMAL if feasible and consistent and gap <= s.tol else OPTIMAL_INACCURATE
     randomized = tuple(int(x) for x in np.flatnonzero(np.count_nonzero(cand.policy > 0, axis=1) > 1))
     stats = ConstrainedStats(error_bound=float(gap), randomized_states=randomized, **stats)

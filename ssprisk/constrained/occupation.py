@@ -29,12 +29,14 @@ through a certified SSP solve (:func:`ssprisk.constrained.solve.finish`).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import scipy.sparse as sp
 
 from ssprisk.api import solve
 from ssprisk.constrained.bounds import least_value
-from ssprisk.constrained.functionals import Functional
+from ssprisk.constrained.functionals import Functional, constraint_slack
 from ssprisk.constrained.lagrangian import WeightedSolver
 from ssprisk.constrained.result import Candidate
 from ssprisk.errors import SolverError
@@ -42,7 +44,7 @@ from ssprisk.model.mdp import SSP
 from ssprisk.model.policies import usable_policy
 from ssprisk.static.grid import usable
 
-__all__ = ["occupation_lp", "solve_lp"]
+__all__ = ["occupation_lp", "solve_lp", "joint_infeasibility", "Farkas"]
 
 #: HiGHS's tolerances, tighter than its defaults (1e-7): the certificate asks for ``tol`` = 1e-8.
 HIGHS_OPTIONS = {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10}
@@ -90,8 +92,16 @@ def solve_lp(ssp: SSP, f: Functional, cons: list, tol: float):
         res = linprog(c, A_ub=G, b_ub=d, A_eq=A_eq, b_eq=b_eq, bounds=(0, None), method="highs")
     if res.status != 0 or res.x is None:
         least = [least_value(ssp, c.functional.cost, sol_e.J, c.bound, tol)[:2] for c in cons]  # each alone
-        if res.status == 2 or any(found > c.bound for (found, _), c in zip(least, cons, strict=True)):
+        if any(found > c.bound for (found, _), c in zip(least, cons, strict=True)):
             return Candidate(None, (np.inf,) * len(cons), np.inf, "lp", least=least, lp_status=res.message)
+        if res.status == 2:  # each alone can be met: infeasible jointly, if a Farkas certificate proves it
+            farkas = joint_infeasibility(ssp, cons, pairs, A_eq, b_eq, G, d, sol_e.J, tol)
+            if farkas.proved:
+                return Candidate(None, (np.inf,) * len(cons), np.inf, "lp", least=least, lp_status=res.message,
+                                 farkas=farkas)  # fmt: skip
+            raise SolverError(f"HiGHS calls the occupation LP infeasible, but no certificate proves it ({farkas}); "
+                              "each constraint alone can be met, so the bounds may be met only at their limits: "
+                              "loosen one by tol")  # fmt: skip
         raise SolverError(f"HiGHS did not solve the occupation LP ({res.message}); each constraint alone is "
                           f"feasible (least values {least}): try method='lagrangian' for one constraint")  # fmt: skip
     x = np.zeros(S * A)
@@ -107,6 +117,49 @@ def solve_lp(ssp: SSP, f: Functional, cons: list, tol: float):
     mu = np.maximum(-np.asarray(res.ineqlin.marginals, dtype=float), 0.0)
     dual, solves = _dual_bound(ssp, f, cons, mu, tol)
     return Candidate(pi, mu, dual, "lp", solves=solves + 1, lp_status=res.message)
+
+
+@dataclass(frozen=True)
+class Farkas:
+    r"""A certificate that no proper policy meets the bounds jointly: weights :math:`\lambda \ge 0`
+    with :math:`\min_\pi \sum_i \lambda_i G_i(\pi) \ge` ``lower`` :math:`> \sum_i \lambda_i d_i`
+    = ``rhs`` (a policy meeting every bound would have :math:`\sum_i \lambda_i G_i \le \sum_i
+    \lambda_i d_i`); ``proved`` when ``lower`` exceeds ``rhs`` beyond the bounds' slack."""
+
+    weights: tuple
+    lower: float
+    rhs: float
+    proved: bool
+
+    def __str__(self) -> str:
+        w = ", ".join(f"{x:.6g}" for x in self.weights)
+        rel = ">" if self.proved else "is not certified above"
+        return f"with weights ({w}), the least weighted sum of any policy, {self.lower:.10g}, {rel} {self.rhs:.10g}"
+
+
+def joint_infeasibility(ssp: SSP, cons: list, pairs, A_eq, b_eq, G, d, J_E, tol: float) -> Farkas:
+    r"""The weights of a :class:`Farkas` certificate, from the duals of the phase-one LP
+    :math:`\min_{x, t \ge 0} \sum_i t_i` s.t. the flow equations and :math:`G x - t \le d`: its
+    optimum is :math:`\min_x \lambda^\top (G x - d)` at its duals :math:`\lambda \in [0, 1]^m`
+    (LP duality), positive when the bounds cannot be met jointly; the least weighted sum
+    :math:`\min_\pi \lambda^\top G(\pi)` is then bounded from below by a certified SSP solve
+    (:func:`ssprisk.constrained.bounds.least_value`), which does not trust HiGHS."""
+    from scipy.optimize import linprog
+
+    m, n = G.shape
+    c = np.concatenate([np.zeros(n), np.ones(m)])
+    A_ub = sp.hstack([sp.csr_array(G), -sp.eye_array(m)], format="csc")
+    A_eq1 = sp.hstack([A_eq, sp.csc_array((A_eq.shape[0], m))], format="csc")
+    res = linprog(c, A_ub=A_ub, b_ub=d, A_eq=A_eq1, b_eq=b_eq, bounds=(0, None), method="highs",
+                  options=HIGHS_OPTIONS)  # fmt: skip
+    if res.status != 0:
+        return Farkas((np.nan,) * m, -np.inf, np.nan, False)
+    lam = np.clip(-np.asarray(res.ineqlin.marginals, dtype=float), 0.0, None)
+    cost = sum(w * con.functional.cost for w, con in zip(lam, cons, strict=True))
+    rhs = float(lam @ d)
+    slack = sum(w * constraint_slack(con.functional.kind, con.bound, tol) for w, con in zip(lam, cons, strict=True))
+    _, lower, _ = least_value(ssp, cost, J_E, rhs + slack, tol)
+    return Farkas(tuple(float(w) for w in lam), float(lower), rhs, bool(lower > rhs + slack))
 
 
 def _dual_bound(ssp: SSP, f: Functional, cons: list, mu: np.ndarray, tol: float) -> tuple[float, int]:

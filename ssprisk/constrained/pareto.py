@@ -28,7 +28,19 @@ from ssprisk.errors import InfeasibleError
 from ssprisk.model.mdp import SSP, check_ssp
 from ssprisk.risk import Expectation, parse_risk
 
-__all__ = ["ParetoFront", "pareto"]
+__all__ = ["ParetoFront", "pareto", "frontier_value"]
+
+
+def frontier_value(G: np.ndarray, F: np.ndarray, d: float) -> float:
+    """The piecewise-linear frontier through the vertices ``(G, F)`` (``G`` increasing, ``F``
+    decreasing) at the bound ``d``: ``inf`` below ``G[0]`` (no policy attains it; a bound written
+    at the least value is met), ``F[-1]`` beyond ``G[-1]`` (the unconstrained optimum)."""
+    d = float(d)
+    if d < G[0] - 1e-15 * max(1.0, abs(G[0])):
+        return np.inf
+    if d >= G[-1]:
+        return float(F[-1])
+    return float(np.interp(d, G, F))
 
 
 @dataclass(frozen=True)
@@ -68,12 +80,7 @@ class ParetoFront:
 
     def value_at(self, d: float) -> float:
         """:math:`f(d)`: the constrained optimum at the bound ``d`` (``inf`` below the least ``G``)."""
-        d = float(d)
-        if d < self.G[0] - 1e-15 * max(1.0, abs(self.G[0])):
-            return np.inf
-        if d >= self.G[-1]:
-            return float(self.F[-1])
-        return float(np.interp(d, self.G, self.F))
+        return frontier_value(self.G, self.F, d)
 
     def to_frame(self):
         """The vertices as a pandas DataFrame (columns ``G``, ``F``, ``multiplier`` of the edge to the

@@ -58,8 +58,11 @@ class ConstrainedSettings(Buildable):
 @dataclass(frozen=True)
 class ConstraintValue:
     """One constraint of the answer: its ``spec`` and ``bound``, the ``value`` the returned policy
-    attains (exactly evaluated), its certified absolute ``error``, and whether it is ``active``
-    (at its bound, within ``tol``); for an infeasible problem, ``least`` is the smallest value a
+    attains (exactly evaluated), its certified absolute ``error``, whether it is ``active`` (at its
+    bound, within ``tol``) and whether it ``holds``: the certified upper end of the value (``value
+    + error``; for a VaR/CVaR row, whose ``value`` is already its upper end, ``value``) within the
+    bound's slack (:func:`ssprisk.constrained.functionals.constraint_slack`), the rule status
+    ``"optimal"`` asks of every row. For an infeasible problem, ``least`` is the smallest value a
     policy was found to attain (exactly evaluated) and ``least_lower`` a certified lower bound on
     the smallest value any policy attains (``least_lower > bound``: infeasibility proved), else NaN."""
 
@@ -70,11 +73,7 @@ class ConstraintValue:
     active: bool
     least: float = float("nan")
     least_lower: float = float("nan")
-
-    @property
-    def holds(self) -> bool:
-        """Whether the value is within its bound (to the certified error and ``tol`` of the solve)."""
-        return bool(self.value - self.error <= self.bound + 1e-12 * max(1.0, abs(self.bound)))
+    holds: bool = False
 
 
 @dataclass(frozen=True)
@@ -189,7 +188,7 @@ class Candidate:
     bound, and the work done."""
 
     def __init__(self, policy, multipliers, dual_bound, method, *, solves=0, evaluations=0, vertices=0,
-                 least=None, lp_status=""):  # fmt: skip
+                 least=None, lp_status="", farkas=None):  # fmt: skip
         self.policy, self.multipliers, self.dual_bound, self.method = policy, tuple(multipliers), dual_bound, method
         self.solves, self.evaluations, self.vertices = solves, evaluations, vertices
-        self.least, self.lp_status = least, lp_status
+        self.least, self.lp_status, self.farkas = least, lp_status, farkas

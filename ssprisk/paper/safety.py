@@ -34,6 +34,7 @@ import pandas as pd
 from ssprisk.api import solve
 from ssprisk.constrained import outcome_probabilities, pareto, solve_constrained
 from ssprisk.constrained.functionals import expected_cost
+from ssprisk.constrained.pareto import frontier_value
 from ssprisk.io.gym import from_gymnasium
 from ssprisk.model.mdp import SSP
 from ssprisk.operators.additive import evaluate_linear
@@ -149,7 +150,7 @@ def safety_summary(front: pd.DataFrame, points: pd.DataFrame, bounds=SAFETY_BOUN
         averse = pts[pts.risk != "E"].p_failure.dropna()
         row = {"model": model, "p_min": G[0], "cost_at_p_min": F[0], "p_neutral": G[-1], "cost_neutral": F[-1]}
         for d in bounds:
-            row[f"cost@{d:g}"] = np.inf if d < G[0] else float(np.interp(d, G, F)) if d < G[-1] else F[-1]
+            row[f"cost@{d:g}"] = frontier_value(G, F, d)
         row.update(p_averse_min=averse.min() if len(averse) else np.nan,
                    p_averse_max=averse.max() if len(averse) else np.nan)  # fmt: skip
         rows.append(row)
