@@ -34,10 +34,10 @@ the constrained objective, is version 2's layout of nested and static risk):
 ``dual_bound``, ``multipliers``, ``constraints``, ``outcomes``, ``randomized`` (constrained)
     The certified lower bound on the optimum and the Lagrange multipliers; each constraint as
     given (``text``, ``spec``, ``bound``) with the ``value`` the policy attains, its certified
-    ``error``, ``active``, ``holds`` (certified within the bound), and for an infeasible problem ``least`` (the least value a policy was
-    found to attain) and ``least_lower`` (a certified lower bound on it); the policy's exact
-    outcome probabilities from the start; where it randomizes, ``[state label, units left or
-    null, [probabilities]]``.
+    ``error``, ``active``, ``holds`` (certified within the bound), and for an infeasible problem
+    ``least`` (the least value a policy was found to attain) and ``least_lower`` (a certified
+    lower bound on it); the policy's exact outcome probabilities from the start; where it
+    randomizes, ``[state label, units left or null, [probabilities]]``.
 """
 
 from __future__ import annotations
