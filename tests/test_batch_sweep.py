@@ -359,7 +359,7 @@ def test_a_constrained_user_model_gives_the_closed_form():
         q = min(d / r["p_crash"], 1.0)
         assert r["J"] == pytest.approx(q + 4 * (1 - q), rel=1e-12)
         assert r["p_failure"] == pytest.approx(q * r["p_crash"], abs=1e-12)
-        assert r["method_used"] == ("unconstrained" if q == 1 else "lagrangian")
+        assert r["method_used"] == ("unconstrained" if q == 1 else "lp")  # "auto" on a small model: the LP
 
 
 @pytest.mark.parametrize(

@@ -240,7 +240,7 @@ def _objective_arguments(s: argparse.ArgumentParser) -> None:
         choices=tuple(dict.fromkeys(m for ms in METHODS.values() for m in ms)),
         default=None,
         help="nested: the solver, newton, pi, vi or dcp (default newton); constrained: auto, lagrangian "
-        "(one constraint) or lp (default auto)",
+        "(one constraint) or lp (default auto: the LP on small models)",
     )
     o.add_argument(
         "--cost-scale",

@@ -57,7 +57,7 @@ from ssprisk.model.policies import usable_policy
 from ssprisk.operators.additive import evaluate_linear
 from ssprisk.status import CONVERGED, ILL_POSED
 
-__all__ = ["Vertex", "WeightedSolver", "DualSearch", "dual_search", "mix_at_breakpoint", "value_floor"]
+__all__ = ["Vertex", "WeightedSolver", "DualSearch", "dual_search", "mix_at_breakpoint", "value_floor", "meets_bound"]
 
 #: The search for a multiplier with G <= d multiplies it by GROWTH at most GROWTH_STEPS times (from
 #: the scale F/G of the risk-neutral optimum up to 16^8 ~ 4e9 times it), then solves G alone.
@@ -158,7 +158,7 @@ def _slack(line: float, floor: float, tol: float) -> float:
     return tol * max(abs(line), floor)
 
 
-def _fits(ws: WeightedSolver, G: float, d: float) -> bool:
+def meets_bound(ws: WeightedSolver, G: float, d: float) -> bool:
     """Whether a constraint value meets its bound ``d`` to the tolerance of the solve, the rule of
     :func:`ssprisk.constrained.functionals.constraint_slack` (a least value written as a literal,
     0.18811 for 0.18811000000000003, is met)."""
@@ -175,21 +175,21 @@ def _right_end(ws: WeightedSolver, left: Vertex, d: float, seen: list, J_E: np.n
     for _ in range(GROWTH_STEPS):
         v = ws.vertex(ws.at(lam))  # far from the last multiplier: a cold start is faster
         seen.append(v)
-        if _fits(ws, v.G, d):
+        if meets_bound(ws, v.G, d):
             return left, v, None
         left, lam = v, lam * GROWTH
     found, lower, policy = least_value(ws.ssp, ws.g.cost, J_E, d, ws.tol)
     ws.solves += 1
     v = ws.vertex(DualPoint(np.inf, J_E, policy, np.nan, False))
     seen.append(v)
-    return (left, v, None) if _fits(ws, v.G, d) else (left, None, (found, lower))
+    return (left, v, None) if meets_bound(ws, v.G, d) else (left, None, (found, lower))
 
 
 def dual_search(ws: WeightedSolver, d: float, start: DualPoint | None = None) -> DualSearch:
     """The breakpoint :math:`\\lambda^*` of the module docstring, by the dichotomic search."""
     p0 = start if start is not None else ws.at(0.0)
     left = ws.vertex(p0)
-    if _fits(ws, left.G, d):  # the risk-neutral optimum is feasible: the constraint is inactive
+    if meets_bound(ws, left.G, d):  # the risk-neutral optimum is feasible: the constraint is inactive
         return DualSearch(left, None, 0.0, p0, vertices=(left,))
     seen = [left]
     left, right, least = _right_end(ws, left, d, seen, p0.J)
@@ -209,7 +209,7 @@ def dual_search(ws: WeightedSolver, d: float, start: DualPoint | None = None) ->
         if any(np.array_equal(v.policy, u.policy) for u in (left, right)):
             break  # no new vertex within round-off
         seen.append(v)
-        if _fits(ws, v.G, d):
+        if meets_bound(ws, v.G, d):
             right = v
         else:
             left = v
@@ -251,7 +251,7 @@ def mix_at_breakpoint(ws: WeightedSolver, search: DualSearch, d: float):
 
     a, b = 0, differ.size
     Ga, Gb = G_of(hybrid(a)), G_of(hybrid(b))
-    if Ga is not None and Gb is not None and d < Gb and _fits(ws, Gb, d):  # the right end meets d to tol
+    if Ga is not None and Gb is not None and d < Gb and meets_bound(ws, Gb, d):  # the right end meets d to tol
         pure = np.zeros((ssp.n_states, ssp.n_actions))
         pure[np.arange(ssp.n_states), hybrid(b)] = 1.0
         return pure, -1, 1.0

@@ -10,24 +10,44 @@ from __future__ import annotations
 import numpy as np
 
 from ssprisk.constrained.functionals import Constraint, Functional
-from ssprisk.constrained.lagrangian import WeightedSolver, dual_search, mix_at_breakpoint
+from ssprisk.constrained.lagrangian import WeightedSolver, dual_search, meets_bound, mix_at_breakpoint
 from ssprisk.constrained.occupation import solve_lp
 from ssprisk.constrained.result import Candidate, ConstrainedSettings
+from ssprisk.errors import SolverError
 from ssprisk.model.mdp import SSP
 
-__all__ = ["solve_linear"]
+__all__ = ["solve_linear", "LP_MAX_PAIRS"]
+
+#: ``method="auto"`` takes the LP for one linear constraint on a model with at most this many available
+#: pairs (HiGHS beats the Lagrangian's SSP solves there, whose cost is their per-call overhead:
+#: FrozenLake 8x8, 256 pairs, 35 against 62 ms; rover 24x24 with a crash outcome, 2,304 pairs, 75
+#: against 86 ms; 32x32, 4,096 pairs, 196 against 129 ms; 100x100, 9.6 against 1.2 s), the Lagrangian
+#: above it (or when HiGHS fails on a small model).
+LP_MAX_PAIRS = 2500
 
 
 def solve_linear(ssp: SSP, f: Functional, cons: list, s: ConstrainedSettings) -> Candidate:
     """:math:`\\min F` subject to linear constraints, by the method ``s.method`` names (``"auto"``: the
-    Lagrangian for one constraint, the LP otherwise), uncertified (:func:`finish` certifies)."""
+    Lagrangian for one constraint on a model with more than :data:`LP_MAX_PAIRS` available pairs,
+    the LP otherwise), uncertified (:func:`finish` certifies)."""
     if not cons:  # min F alone: one certified SSP solve
         ws = WeightedSolver(ssp, f, f, s.tol)
         point = ws.at(0.0)
         pi = _one_hot(ssp, point.policy)
         return Candidate(pi, (), point.lower, "unconstrained", solves=ws.solves)
-    method = s.method if s.method != "auto" else ("lagrangian" if len(cons) == 1 else "lp")
+    small = int(ssp.available.sum()) <= LP_MAX_PAIRS
+    method = s.method if s.method != "auto" else ("lagrangian" if len(cons) == 1 and not small else "lp")
     cand = None
+    if method == "lp" and s.method == "auto" and len(cons) == 1:  # a small model: the LP, else the Lagrangian
+        ws = WeightedSolver(ssp, f, cons[0].functional, s.tol)
+        p0 = ws.at(0.0)
+        if meets_bound(ws, ws.vertex(p0).G, cons[0].bound):  # inactive: the risk-neutral optimum, as the Lagrangian
+            return Candidate(_one_hot(ssp, p0.policy), (0.0,), p0.lower, "unconstrained", solves=1, evaluations=1,
+                             vertices=1)  # fmt: skip
+        try:
+            return solve_lp(ssp, f, cons, s.tol)
+        except SolverError:
+            method = "lagrangian"
     if method == "lagrangian":
         if len(cons) != 1:
             raise ValueError(f"method='lagrangian' takes one linear constraint, got {len(cons)}; use method='lp'")

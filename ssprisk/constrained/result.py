@@ -35,7 +35,8 @@ class ConstrainedSettings(Buildable):
     objective is within ``tol`` of the dual bound, relative to ``max(|value|, c+)``. ``method``:
     ``"lagrangian"`` (one linear constraint: exact breakpoints of the dual, fast), ``"lp"`` (the
     occupation-measure LP by HiGHS, any number of constraints), or ``"auto"`` (the first for one
-    constraint, the second otherwise). ``cost_scale`` and ``max_levels``: the cost grid of the
+    constraint on a model with more than :data:`~ssprisk.constrained.methods.LP_MAX_PAIRS`
+    available pairs, the second otherwise). ``cost_scale`` and ``max_levels``: the cost grid of the
     budget-augmented model of VaR/CVaR (see :func:`ssprisk.solve_static`).
     """
 
