@@ -1,4 +1,4 @@
-"""The notebooks stay thin: ordered, no functions or classes, only library calls.
+"""The notebooks stay thin: ordered, no functions or classes, only library calls, no walls of output.
 
 Their outputs are checked by nbval (strict) in the same pytest run.
 """
@@ -44,3 +44,39 @@ def test_no_def_or_class_and_a_findings_cell(name):
         assert "np.random.seed" not in src
         # every cell was executed and stored in order (nbval compares these outputs)
         assert cell["execution_count"] is not None
+
+
+#: The most lines a reader scrolls through in one cell's output: summaries and plots, not walls of numbers.
+MAX_OUTPUT_LINES = 40
+
+
+def output_lines(output: dict) -> int:
+    """The lines one stored output shows: stream text, a traceback, or ``text/plain`` (a table's
+    rows when it is shown as HTML); 0 for a figure (an output with an image)."""
+    if output["output_type"] == "stream":
+        return len("".join(output["text"]).splitlines())
+    if output["output_type"] == "error":
+        return len(output["traceback"])
+    data = output.get("data", {})
+    if any(kind.startswith("image/") for kind in data):
+        return 0
+    plain = len("".join(data.get("text/plain", "")).splitlines())
+    return max(plain, "".join(data.get("text/html", "")).count("<tr"))
+
+
+def test_output_lines_counts_what_a_reader_sees():
+    table = {"output_type": "execute_result", "data": {"text/plain": "a\nb", "text/html": "<tr></tr>" * 5}}
+    figure = {"output_type": "display_data", "data": {"image/png": "...", "text/plain": "<Figure size 640x480>"}}
+    assert [output_lines(o) for o in (table, figure, {"output_type": "stream", "text": ["x\n", "y\n"]})] == [5, 0, 2]
+
+
+@pytest.mark.parametrize("name", EXPECTED)
+def test_no_output_cell_is_a_wall_of_text(name):
+    nb = json.loads((NB_DIR / f"{name}.ipynb").read_text(encoding="utf-8"))
+    long = {}
+    for i, cell in enumerate(nb["cells"]):
+        if cell["cell_type"] == "code":
+            n = sum(output_lines(o) for o in cell.get("outputs", []))
+            if n > MAX_OUTPUT_LINES:
+                long[f"cell {i}"] = n
+    assert not long, f"outputs over {MAX_OUTPUT_LINES} lines (summarize or plot them): {long}"
