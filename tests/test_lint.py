@@ -1,5 +1,6 @@
 """The code stays ruff-clean (lint and format)."""
 
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -20,7 +21,7 @@ def test_ci_runs_exactly_the_readme_test_command():
     readme = (ROOT / "README.md").read_text(encoding="utf-8").splitlines()
     i = next(k for k, line in enumerate(readme) if line.startswith("# 2."))
     command = readme[i + 1].strip()
-    assert "pytest" in command and "[test]" in command
+    assert "pytest" in command and re.search(r"\[test\b", command)
     ci = [line.strip() for line in (ROOT / ".ci" / "run").read_text().splitlines()]
     assert command in ci
 
@@ -32,42 +33,7 @@ def test_the_readme_is_short_and_points_to_the_docs():
         assert f"docs/{doc}.md" in readme and (ROOT / "docs" / f"{doc}.md").exists(), doc
 
 
-def readme_blocks(heading: str) -> list[str]:
-    """The python blocks of the README's section ``heading``."""
-    text = (ROOT / "README.md").read_text(encoding="utf-8")
-    section = text.split(f"## {heading}\n", 1)[1].split("\n## ", 1)[0]
-    return [block.split("```", 1)[0] for block in section.split("```python\n")[1:]]
-
-
-def test_readme_example_runs():
-    # the README's "your own MDP" example, re-run as written, with what its comments say
-    scope: dict = {}
-    first, second = readme_blocks("Your own MDP")
-    exec(first, scope)
-    sol, ssprisk, ssp = scope["sol"], scope["ssprisk"], scope["ssp"]
-    assert sol.value_at() == 3.5 and sol.policy.tolist() == [0, 0] and sol.status == "optimal"
-    assert not ssprisk.robust_certificate(ssp, "cvar:0.5").finite
-    dcp = ssprisk.solve_dcp(ssp, "cvar:0.7")
-    assert dcp.status == "optimal" and abs(dcp.value_at() - 3.5) <= dcp.stats.error_bound * 3.5
-    exec(second, scope)
-    assert ssprisk.solve(scope["ssp"], "e").value_at() == 11 and ssprisk.solve(
-        scope["ssp"], "cvar:0.7"
-    ).value_at() == pytest.approx(12.5, rel=1e-12)
-
-
-def test_readme_constrained_example_runs():
-    # the README's failure section, re-run as written, with what its comments say
-    scope: dict = {"ssprisk": __import__("ssprisk")}
-    (block,) = readme_blocks("Failure, and the cheapest policy that fails at most δ of the time")
-    exec(block, scope)
-    sol, ssprisk, ssp = scope["sol"], scope["ssprisk"], scope["ssp"]
-    assert sol.status == "optimal" and sol.value == pytest.approx(3.25, rel=1e-12)
-    assert sol.policy[0] == pytest.approx([0.25, 0.75], abs=1e-12)
-    out = ssprisk.outcome_probabilities(ssp, sol.policy).at_start
-    assert out["goal"] == pytest.approx(0.95, abs=1e-12) and out["failure"] == pytest.approx(0.05, abs=1e-12)
-    front = ssprisk.pareto(ssp).to_frame()
-    assert front["P(failure)"].tolist() == pytest.approx([0.0, 0.2])
-    assert front["e"].tolist() == pytest.approx([4.0, 1.0])
+# The README's and the guides' code blocks run in tests/test_docs.py, with what their comments say.
 
 
 def test_no_control_characters_in_the_package_source_or_its_docstrings():
