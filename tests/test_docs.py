@@ -9,12 +9,17 @@
   The blocks of one file run in order in one namespace (a block may use the names defined by the
   earlier blocks of its file), in a temporary folder that holds Storm's example ``coin2-2.nm``
   (what the PRISM examples load), with ``stormpy`` required for the blocks that call Storm.
+* The site builds with every warning an error, its index and a notebook page render, and its API
+  reference documents every name of ``ssprisk.__all__``.
 """
 
 import importlib
 import json
 import re
 import shutil
+import subprocess
+import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -229,3 +234,66 @@ def test_readme_constrained_example_runs(workdir):
     front = ssprisk.pareto(ssp).to_frame()
     assert front["P(failure)"].tolist() == pytest.approx([0.0, 0.2])
     assert front["e"].tolist() == pytest.approx([4.0, 1.0])
+
+
+# -- the site ----------------------------------------------------------------------------------
+
+SITE_BUILD_BUDGET_S = 120  # what the build may take on the suite's 2 cores before the test fails
+
+
+@pytest.fixture(scope="module")
+def site(tmp_path_factory):
+    """The site, built from scratch into a temporary folder, every warning an error."""
+    for module in ("sphinx", "myst_nb", "numpydoc", "pydata_sphinx_theme"):
+        pytest.importorskip(module, reason='the docs extra: pip install -e ".[docs]"')
+    out = tmp_path_factory.mktemp("site")
+    cmd = [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-E", "-b", "html", "-d", str(out / "doctrees")]
+    start = time.perf_counter()
+    res = subprocess.run([*cmd, str(DOCS), str(out / "html")], capture_output=True, text=True)
+    elapsed = time.perf_counter() - start
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert elapsed < SITE_BUILD_BUDGET_S, f"the site took {elapsed:.0f} s to build"
+    return out / "html"
+
+
+# one worker builds the site once, and one runs the README once
+site_group = pytest.mark.xdist_group("docs-site")
+
+
+def test_the_readme_says_how_to_build_the_site_and_ci_builds_it():
+    readme = (ROOT / "README.md").read_text(encoding="utf-8").splitlines()
+    i = next(k for k, line in enumerate(readme) if line.startswith("# 3."))
+    command = readme[i + 1].strip()
+    assert command.startswith("python -m sphinx -W ") and command.endswith(" docs docs/_build/html")
+    assert command in [line.strip() for line in (ROOT / ".ci" / "run").read_text().splitlines()]
+    assert "/docs/_build/" in (ROOT / ".gitignore").read_text().splitlines()
+
+
+@site_group
+def test_the_index_page_renders(site):
+    html = (site / "index.html").read_text(encoding="utf-8")
+    assert "<title>" in html and "ssprisk" in html
+    for target in ("user_guide.html", "api.html", "notebooks/01_coherent_risk_measures.html"):
+        assert f'href="{target}' in html, target
+
+
+@site_group
+def test_a_notebook_page_renders_from_its_stored_outputs(site):
+    name = "05_table1_reproduction"
+    html = (site / "notebooks" / f"{name}.html").read_text(encoding="utf-8")
+    nb = json.loads((NB_DIR / f"{name}.ipynb").read_text(encoding="utf-8"))
+    heading = "".join(nb["cells"][0]["source"]).splitlines()[0].lstrip("# ").strip()
+    assert heading.split(" ", 1)[1] in html  # the first heading, after its number
+    assert 'class="cell_output' in html  # stored outputs are shown
+    assert "<img" in html  # and the figures among them
+    assert "What we found" in html
+
+
+@site_group
+def test_the_api_reference_documents_every_public_name(site):
+    pages = [site / "api.html", site / "subpackages.html", site / "status.html", *sorted((site / "api").glob("*.html"))]
+    ids = set()
+    for page in pages:
+        ids |= set(re.findall(r'id="([^"]+)"', page.read_text(encoding="utf-8")))
+    missing = [n for n in ssprisk.__all__ if f"ssprisk.{n}" not in ids and f"module-ssprisk.{n}" not in ids]
+    assert not missing, missing
