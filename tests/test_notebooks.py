@@ -51,8 +51,8 @@ MAX_OUTPUT_LINES = 40
 
 
 def output_lines(output: dict) -> int:
-    """The lines one stored output shows: stream text, a traceback, or ``text/plain`` (a table's
-    rows when it is shown as HTML); 0 for a figure (an output with an image)."""
+    """The lines one stored output shows: stream text, a traceback, ``text/plain`` or ``text/markdown``
+    (a table's rows when it is shown as HTML); 0 for a figure (an output with an image)."""
     if output["output_type"] == "stream":
         return len("".join(output["text"]).splitlines())
     if output["output_type"] == "error":
@@ -60,14 +60,16 @@ def output_lines(output: dict) -> int:
     data = output.get("data", {})
     if any(kind.startswith("image/") for kind in data):
         return 0
-    plain = len("".join(data.get("text/plain", "")).splitlines())
-    return max(plain, "".join(data.get("text/html", "")).count("<tr"))
+    text = max(len("".join(data.get(kind, "")).splitlines()) for kind in ("text/plain", "text/markdown"))
+    return max(text, "".join(data.get("text/html", "")).count("<tr"))
 
 
 def test_output_lines_counts_what_a_reader_sees():
     table = {"output_type": "execute_result", "data": {"text/plain": "a\nb", "text/html": "<tr></tr>" * 5}}
     figure = {"output_type": "display_data", "data": {"image/png": "...", "text/plain": "<Figure size 640x480>"}}
-    assert [output_lines(o) for o in (table, figure, {"output_type": "stream", "text": ["x\n", "y\n"]})] == [5, 0, 2]
+    markdown = {"output_type": "display_data", "data": {"text/markdown": "|a|\n|-|\n|1|", "text/plain": "<Markdown>"}}
+    stream = {"output_type": "stream", "text": ["x\n", "y\n"]}
+    assert [output_lines(o) for o in (table, figure, markdown, stream)] == [5, 0, 3, 2]
 
 
 @pytest.mark.parametrize("name", EXPECTED)
