@@ -1,9 +1,11 @@
 """Reproducing the paper: Table 1, its claims, the sensitivity study, the model panel, figures.
 
+The exact cost distributions of several policies, side by side, and their exceedance curves:
+:mod:`~ssprisk.paper.cost_distributions` (matplotlib on first use, as for the figures).
+
 Owns the paper's table next to ours (:mod:`~ssprisk.paper.reproduction`), the nine candidate
 models of the missing figures and the random-map study (:mod:`~ssprisk.paper.variants`), the
-figures (:mod:`~ssprisk.paper.figures`, matplotlib on first use), the exact cost distributions of
-several policies side by side (:mod:`~ssprisk.paper.cost_distributions`) and the stored data
+figures (:mod:`~ssprisk.paper.figures`, matplotlib on first use) and the stored data
 (``ssprisk/paper/data``). May import everything except :mod:`ssprisk.cli`.
 """
 
