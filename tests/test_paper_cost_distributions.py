@@ -87,7 +87,7 @@ def test_atoms_below_the_cut_are_not_drawn_but_their_mass_is_stated():
     x, _ = stems(fig.axes[0])
     np.testing.assert_allclose(x, [1.0, 2.0])
     texts = [t.get_text() for t in fig.axes[0].texts]
-    assert texts == [f"atoms below 0.0001\nnot drawn: {5e-5:.2g}"]
+    assert texts == [f"not drawn: atoms\nbelow 1e-04,\ntogether {5e-5:.2g}"]
 
 
 def test_the_exceedance_curve_is_the_mass_above_each_cost(shortcut):

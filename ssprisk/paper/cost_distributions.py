@@ -99,7 +99,8 @@ def plot_exceedance(distributions: Mapping, *, unit: str = "cost units", ax=None
             keep = y >= min_prob
             style = series(i)
             ax.step(x[keep], y[keep], where="post", color=style["color"], linestyle=style["linestyle"], label=name)
-            ax.plot(d.support[keep[1:-1]], above[keep[1:-1]], ls="", marker=style["marker"], color=style["color"])
+            atoms = keep[1:-1] & (d.probs >= min_prob)  # a marker where the panels draw a stem
+            ax.plot(d.support[atoms], above[atoms], ls="", marker=style["marker"], color=style["color"])
         ax.set_yscale("log")
         ax.set_ylim(min_prob, 1.5)
         ax.set_xlabel(f"total cost c [{unit}]")
@@ -198,5 +199,5 @@ def _draw_stems(ax, d: CostDistribution, i: int, min_prob: float, cvar: float | 
         ax.axvline(d.cvar(cvar), color=COLORS[6], ls=":", lw=1.5, label=f"CVaR$_{{{cvar:g}}}$[C]")
     hidden = float(d.probs[~drawn].sum() + d.tail)
     if hidden > 0:  # say how much is not drawn, rather than hide it
-        ax.text(0.98, 0.97, f"atoms below {min_prob:g}\nnot drawn: {hidden:.2g}", transform=ax.transAxes,
+        ax.text(0.98, 0.97, f"not drawn: atoms\nbelow {min_prob:.0e},\ntogether {hidden:.2g}", transform=ax.transAxes,
                 ha="right", va="top")  # fmt: skip
