@@ -51,8 +51,6 @@ __all__ = [
     "dcp_comparison",
     "paper_dcp_table",
     "dcp_timings",
-    "compare_measures",
-    "rollout_summary",
 ]
 
 #: Slip probabilities of the sensitivity study (full run, and ``--quick``).
@@ -464,33 +462,3 @@ def dcp_timings(ssp: SSP, risks) -> pd.DataFrame:
         t2 = time.perf_counter()
         rows[r.name] = {"PI [ms]": round(1e3 * (t1 - t0), 1), "exact DCP [ms]": round(1e3 * (t2 - t1), 1)}
     return pd.DataFrame(rows).T
-
-
-def compare_measures(ssp: SSP, risks, *, reference: RiskMeasure | None = None) -> pd.DataFrame:
-    """Each measure's J*(s0), status, certified relative error, and how many states' actions
-    differ from the reference measure's policy (default: the expectation) (notebook 06).
-    """
-    ref = solve(ssp, reference or Expectation(), on_failure="return")
-    rows = {}
-    for r in risks:
-        sol = solve(ssp, r, on_failure="return")
-        rows[r.name] = {"J*(s0)": sol.value_at(), "status": sol.status, "certified error": sol.stats.error_bound,
-                        "actions differing": int(np.count_nonzero(sol.policy != ref.policy))}  # fmt: skip
-    return pd.DataFrame(rows).T
-
-
-def rollout_summary(result) -> pd.Series:
-    """The cost distribution and the outcome rates of a :class:`ssprisk.MonteCarloResult` (notebook 06)."""
-    costs = result.costs
-    return pd.Series(
-        {
-            "runs": result.n_runs,
-            "goal rate": result.goal_rate,
-            "time-out rate": result.timeout_rate,
-            "mean cost": costs.mean(),
-            "median cost": float(np.median(costs)),
-            "95% quantile": float(np.quantile(costs, 0.95)),
-            "max cost": costs.max(),
-            "mean length": result.lengths.mean(),
-        }
-    )
