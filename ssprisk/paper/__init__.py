@@ -2,8 +2,9 @@
 
 Owns the paper's table next to ours (:mod:`~ssprisk.paper.reproduction`), the nine candidate
 models of the missing figures and the random-map study (:mod:`~ssprisk.paper.variants`), the
-figures (:mod:`~ssprisk.paper.figures`, matplotlib on first use) and the stored data
-(``ssprisk/paper/data``). May import everything except :mod:`ssprisk.cli`.
+figures (:mod:`~ssprisk.paper.figures`, matplotlib on first use), the per-cell maps of J* and of
+the nominal and worst-case visits (:mod:`~ssprisk.paper.value_maps`, matplotlib too) and the stored
+data (``ssprisk/paper/data``). May import everything except :mod:`ssprisk.cli`.
 """
 
 from ssprisk.paper.reproduction import (
