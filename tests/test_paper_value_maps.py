@@ -131,3 +131,12 @@ def test_occupancy_figure_shares_one_scale_and_names_the_horizons(grid):
     (bar,) = [ax for ax in fig.axes if ax not in maps]
     assert "steps" in bar.get_ylabel()
     assert min(t.get_fontsize() for t in all_texts(fig)) >= style.MIN_FONT
+
+
+def test_occupancy_of_a_given_solution_follows_its_policy_and_says_so(grid):
+    sol = ssprisk.solve(grid.ssp, "e")
+    fig = value_maps.fig_occupancy(grid, "cvar:0.3", solution=sol)
+    assert "the policy of the given E solution" in fig.get_suptitle()
+    _, worst = value_maps.occupancies(grid, "cvar:0.3", sol)
+    maps = [ax for ax in fig.axes if ax.images and ax.get_title()]
+    np.testing.assert_array_equal(np.ma.getdata(maps[1].images[0].get_array()).ravel(), worst.occupancy)

@@ -222,6 +222,8 @@ def fig_occupancy(grid: RoverGrid, risk, *, solution=None):
         for ax, chain, title in zip(axes, chains, titles, strict=True):
             plot_cell_values(grid, chain.occupancy, ax=ax, norm=norm, title=title, colorbar=False)
         fig.colorbar(axes[1].images[0], ax=list(axes), label="expected visits before the goal (steps)", shrink=0.9)
-        fig.suptitle(f"{grid.M}x{grid.N} rover grid, the {risk.name}-optimal policy")
+        given = f"the policy of the given {sol.risk.name} solution"
+        policy = f"the {risk.name}-optimal policy" if solution is None else given
+        fig.suptitle(f"{grid.M}x{grid.N} rover grid, {policy}{_status_note(sol)}")
         fig.legend(handles=cell_legend_handles(), loc="outside lower center", ncol=3, frameon=False)
     return fig
