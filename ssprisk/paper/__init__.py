@@ -1,13 +1,12 @@
 """Reproducing the paper: Table 1, its claims, the sensitivity study, the model panel, figures.
 
-The exact cost distributions of several policies, side by side, and their exceedance curves:
-:mod:`~ssprisk.paper.cost_distributions` (matplotlib on first use, as for the figures).
-
 Owns the paper's table next to ours (:mod:`~ssprisk.paper.reproduction`), the nine candidate
 models of the missing figures and the random-map study (:mod:`~ssprisk.paper.variants`), the
 figures (:mod:`~ssprisk.paper.figures`, matplotlib on first use), the per-cell maps of J* and of
-the nominal and worst-case visits (:mod:`~ssprisk.paper.value_maps`, matplotlib too) and the stored
-data (``ssprisk/paper/data``). May import everything except :mod:`ssprisk.cli`.
+the nominal and worst-case visits (:mod:`~ssprisk.paper.value_maps`, matplotlib too), the exact
+cost distributions of several policies side by side and their exceedance curves
+(:mod:`~ssprisk.paper.cost_distributions`, matplotlib too) and the stored data
+(``ssprisk/paper/data``). May import everything except :mod:`ssprisk.cli`.
 """
 
 from ssprisk.paper.reproduction import (
