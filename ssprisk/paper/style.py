@@ -13,13 +13,15 @@ greyscale, fonts readable at the printed size, units on every axis.
 * **Uncertified values** (status other than ``"optimal"``) are drawn hollow with
   :data:`UNCERTIFIED` (a grey edge, no face) and named so in the legend (:func:`uncertified_handle`).
 
-Use :func:`figure_style` as a context manager around the drawing (the figure functions of
-:mod:`ssprisk.paper.figures` do), or :func:`apply` once in a notebook.
+Use :func:`figure_style` as a context manager around the drawing and :func:`finish` on the
+figure (the figure functions of :mod:`ssprisk.paper.figures` do, through :func:`styled`), or
+:func:`apply` once in a notebook.
 """
 
 from __future__ import annotations
 
 import contextlib
+import functools
 
 import matplotlib as mpl
 from matplotlib.lines import Line2D
@@ -34,6 +36,8 @@ __all__ = [
     "UNCERTIFIED",
     "series",
     "figure_style",
+    "finish",
+    "styled",
     "apply",
     "uncertified_handle",
 ]
@@ -88,6 +92,26 @@ def figure_style():
     """A context in which figures follow this module's settings (:data:`RC`)."""
     with mpl.rc_context(RC):
         yield
+
+
+def finish(fig):
+    """Fix the tick-label size of every axes of ``fig`` to :data:`RC`'s, so that ticks matplotlib
+    creates later (when the figure is drawn, outside :func:`figure_style`) keep it; returns ``fig``."""
+    for ax in fig.axes:
+        ax.tick_params(which="both", labelsize=RC["xtick.labelsize"])
+    return fig
+
+
+def styled(draw):
+    """Decorate a function that returns a figure: it draws inside :func:`figure_style` and its
+    figure is :func:`finish`-ed."""
+
+    @functools.wraps(draw)
+    def wrapper(*args, **kwargs):
+        with figure_style():
+            return finish(draw(*args, **kwargs))
+
+    return wrapper
 
 
 def apply() -> None:
