@@ -226,10 +226,11 @@ def sensitivity(
     Returns
     -------
     pandas.DataFrame
-        Columns ``grid, risk, slip, J, finite, rel_accuracy, fr_exact, J_paper, fr_paper``;
+        Columns ``grid, risk, slip, J, finite, rel_accuracy, status, fr_exact, J_paper, fr_paper``;
         ``J`` is ``inf`` where the certificate says the value is infinite, and
         ``rel_accuracy`` is its certified relative error (``Solution.stats.error_bound``):
-        values near 1e17, as for EVaR_0.3 at slip 0.2, carry no certified digit (``inf``).
+        values near 1e17, as for EVaR_0.3 at slip 0.2, carry no certified digit (``inf``);
+        ``status`` is the solve's (:mod:`ssprisk.status`; ``optimal``: certified to the solver's ``tol``).
     """
     # paper_grid_spec raises for a size that is not in Table 1, as table1 does
     specs = [
@@ -244,7 +245,7 @@ def sensitivity(
     ref = paper_table().assign(grid=lambda t: t.M.astype(str) + "x" + t.N.astype(str))
     ref = ref.rename(columns={"failure_rate_paper": "fr_paper"})[["grid", "risk", "J_paper", "fr_paper"]]
     df = rec.assign(finite=np.isfinite(rec.J), rel_accuracy=rec.error_bound)
-    df = df[["grid", "risk", "slip", "J", "finite", "rel_accuracy", "fr_exact"]].merge(
+    df = df[["grid", "risk", "slip", "J", "finite", "rel_accuracy", "status", "fr_exact"]].merge(
         ref, on=["grid", "risk"], how="left"
     )
     return df
