@@ -349,7 +349,7 @@ def test_convergence_is_on_the_rover_grid_and_agrees_with_notebook_03s_table():
     fig = figures.fig_convergence(M=4, N=5, risks=risks)
     table = iteration_counts(paper_grid(4, 5).ssp, risks)
     for ax, risk in zip(fig.axes, risks, strict=True):
-        assert ax.get_xscale() == "log" and ax.get_yscale() == "log"
+        assert ax.get_xscale() == "symlog" and ax.get_yscale() == "log"
         labels = {ln.get_label().split(":")[0]: ln for ln in ax.get_lines()}
         for name, col in (("VI, J0 = 0", "vi"), ("PI", "pi"), ("Newton", "newton")):
             n = int(table.loc[risk.name, col])

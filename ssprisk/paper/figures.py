@@ -128,9 +128,9 @@ def fig_worst_case(v=(0.0, 1.0, 2.0, 4.0, 8.0), p=(0.3, 0.3, 0.2, 0.15, 0.05), *
         for i, e in enumerate(eps):
             r = cls(e)
             q = r.worst_case(v, p)
-            k = (i + 1) % len(style.COLORS)
-            ax.bar(x - 0.4 + width * (i + 1.5), q, width, color=style.COLORS[k], edgecolor="#333333", lw=0.6,
-                   hatch=HATCHES[(i + 1) % len(HATCHES)], label=f"ε = {e:g}: ρ = {r.value(v, p):.3f}")  # fmt: skip
+            label = f"ε = {e:g}: ρ = {r.value(v, p):.3f}"
+            ax.bar(x - 0.4 + width * (i + 1.5), q, width, color=style.series(i + 1)["color"], edgecolor="#333333",
+                   lw=0.6, hatch=HATCHES[(i + 1) % len(HATCHES)], label=label)  # fmt: skip
         ax.set_xticks(x, [f"{c:g}" for c in v])
         ax.set_xlabel("cost outcome v (cost units)")
         ax.set_title(f"{cls.__name__}: worst-case q in the risk envelope")
@@ -140,9 +140,12 @@ def fig_worst_case(v=(0.0, 1.0, 2.0, 4.0, 8.0), p=(0.3, 0.3, 0.2, 0.15, 0.05), *
     return fig
 
 
-def _residuals(sol) -> np.ndarray:
-    # an exact zero residual has no logarithm: it is drawn at the floor of the axis
-    return np.maximum(np.asarray(sol.residuals, dtype=float), RESIDUAL_FLOOR)
+def _residuals(sol) -> tuple[np.ndarray, np.ndarray]:
+    """The iterations and residuals of ``sol``: one per iteration (1..n), or one more for the start (0..n),
+    as Newton records it. An exact zero has no logarithm: it is drawn at :data:`RESIDUAL_FLOOR`."""
+    res = np.maximum(np.asarray(sol.residuals, dtype=float), RESIDUAL_FLOOR)
+    first = 0 if res.size == sol.n_iter + 1 else 1
+    return np.arange(first, first + res.size), res
 
 
 #: Where a residual of exactly 0 is drawn on the log axis of :func:`fig_convergence`.
@@ -156,25 +159,28 @@ def fig_convergence(*, M: int = 10, N: int = 10, risks=None, seed: int = 0):
     The runs are notebook 03's table (:func:`ssprisk.paper.reproduction.iteration_counts`):
     ``solve(grid.ssp, risk, method=m)`` with the default settings (``tol=1e-8``), so each
     legend's iteration counts are the table's; VI also runs from ``J0 = 100`` and from a
-    random start (``seed``). The iteration axis is logarithmic (PI and Newton take a handful,
-    VI hundreds); a residual of exactly 0 is drawn at :data:`RESIDUAL_FLOOR`.
+    random start (``seed``). The iteration axis is logarithmic beyond 1 (``symlog``: Newton's
+    residual at its start is iteration 0; PI and Newton take a handful, VI hundreds); a
+    residual of exactly 0 is drawn at :data:`RESIDUAL_FLOOR`.
     """
     risks = (Expectation(), CVaR(0.3), EVaR(0.7)) if risks is None else risks
     ssp = paper_grid(M, N).ssp
     rng = np.random.default_rng(seed)
     starts = (("VI, J0 = 0", None), ("VI, J0 = 100", np.full(ssp.n_states, 100.0)),
               ("VI, J0 random", rng.uniform(0, 50, ssp.n_states)))  # fmt: skip
-    fig, axes = plt.subplots(1, len(risks), figsize=(3.9 * len(risks), 3.6), sharey=True, squeeze=False)
+    fig, axes = plt.subplots(1, len(risks), figsize=(3.9 * len(risks), 4.6), sharey=True, squeeze=False)
     for ax, risk in zip(axes[0], risks, strict=True):
         runs = [(label, solve(ssp, risk, method="vi", J0=J0)) for label, J0 in starts]
         runs += [(name, solve(ssp, risk, method=m)) for name, m in (("PI", "pi"), ("Newton", "newton"))]
         for i, (label, sol) in enumerate(runs):
-            res = _residuals(sol)
-            ax.loglog(np.arange(1, res.size + 1), res, **style.series(i), markevery=0.08 if res.size > 20 else 1,
-                      label=f"{label}: {sol.n_iter} iterations")  # fmt: skip
-        ax.set_title(f"{risk.name}: J*(s0) = {runs[-1][1].value_at():.4g}")
-        ax.set_xlabel("iteration (log scale)")
-        ax.legend(loc="upper right")
+            it, res = _residuals(sol)
+            ax.plot(it, res, **style.series(i), markevery=0.08 if res.size > 20 else 1,
+                    label=f"{label}: {sol.n_iter} iterations")  # fmt: skip
+        ax.set_xscale("symlog", linthresh=1.0, linscale=0.4)
+        ax.set_yscale("log")
+        ax.set_title(f"{risk.name}: J*(s0) = {runs[-1][1].value_at():.6g}")
+        ax.set_xlabel("iteration (log scale beyond 1)")
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=1, frameon=False)
     axes[0, 0].set_ylabel("relative Bellman residual ‖DJ − J‖∞ / ‖J‖∞")
     fig.suptitle(f"{M}x{N} rover grid (Table 1's map, slip 0.1): residual of every iteration")
     fig.tight_layout()
@@ -252,7 +258,7 @@ def _sensitivity_series(ax, x, y, ok, look, label) -> None:
     y = np.where(np.isfinite(y), y, np.nan)
     ax.plot(x[ok], y[ok], **look, label=label)
     if (~ok).any():
-        ax.plot(x[~ok], y[~ok], ls="", marker=look["marker"], color=_GREY, **style.UNCERTIFIED)
+        ax.plot(x[~ok], y[~ok], ls="", marker=look["marker"], color=_GREY, zorder=4, **style.UNCERTIFIED)
 
 
 @style.styled
@@ -353,7 +359,7 @@ def fig_model_panel(panel):
         handles.append(style.uncertified_handle())
     fig.suptitle("Exact failure probability on the nominal map (fr_nominal) per candidate model")
     fig.legend(handles=handles, loc="lower center", ncol=len(grids) + int(any_uncertified), frameon=False)
-    fig.tight_layout(rect=(0, 0.7 / fig.get_figheight(), 1, 1))
+    fig.tight_layout(rect=(0, 0.55 / fig.get_figheight(), 1, 1))
     return fig
 
 

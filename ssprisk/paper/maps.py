@@ -419,15 +419,30 @@ def fig_policies(M: int = 10, N: int = 10, *, risks=None, slip: float = 0.1):
     return fig
 
 
+def _most_changed_paid(policy, goal) -> tuple[int, int]:
+    """``(units, n)``: the grid units paid (more than 0, the least such) after which the
+    budget-dependent ``policy`` acts differently from its full-budget actions at the most
+    cells, and how many (``(0, 0)`` for a stationary policy)."""
+    full = policy.actions_at(0)
+    paid = range(1, policy.threshold + 1)
+    counts = [differing_cells(policy.actions_at(u), full, goal).size for u in paid]
+    if not counts:
+        return 0, 0
+    k = int(np.argmax(counts))  # the first maximum: the least cost paid
+    return paid[k], counts[k]
+
+
 @style.styled
 def fig_static_policies(M: int = 10, N: int = 10, *, eps: float = 0.3, slip: float = 0.1):
     """Table 1's map with the optimal policies of E, nested CVaR, static CVaR and static EVaR.
 
     Static CVaR's policy depends on the cost paid so far: it is drawn twice, with nothing paid
     (the full budget :math:`b^*`, with its most likely path, along which the action at each
-    step is the one for the cost paid by then) and after half of :math:`b^*` is paid (its
-    actions there, no path). Static EVaR's policy is stationary. Every panel but E's frames
-    the cells that differ from E; the sixth panel holds the legend.
+    step is the one for the cost paid by then), and after the cost paid (a part of :math:`b^*`)
+    after which its actions differ from the full-budget ones at the most cells (its actions
+    there, no path). Static EVaR's
+    policy is stationary. Every panel but E's frames the cells that differ from E; the sixth
+    panel holds the legend.
     """
     grid = paper_grid(M, N, slip=slip)
     e = solve(grid.ssp, "e", on_failure="return")
@@ -435,19 +450,20 @@ def fig_static_policies(M: int = 10, N: int = 10, *, eps: float = 0.3, slip: flo
     scvar = solve_static(grid.ssp, f"cvar:{eps}", on_failure="return")
     sevar = solve_static(grid.ssp, f"evar:{eps}", tol=EVAR_TOL, on_failure="return")
     goal = grid.ssp.is_goal[: grid.n_states]
-    half = int(scvar.policy.threshold) // 2
-    b_star, paid = scvar.var_threshold, half / scvar.policy.scale
-    full, spent = scvar.policy.actions_at(0), scvar.policy.actions_at(half)
+    units, changed = _most_changed_paid(scvar.policy, goal)
+    b_star, paid = scvar.var_threshold, units / scvar.policy.scale
+    full, spent = scvar.policy.actions_at(0), scvar.policy.actions_at(units)
     panels = [  # (actions, path, reference, title)
         (e.policy, True, None, ("E", e, e.value_at(), "")),
         (nested.policy, True, e.policy, (f"nested CVaR_{eps:g}", nested, nested.value_at(), "")),
         (full, most_likely_path(grid.ssp, scvar.policy), e.policy,
          (f"static CVaR_{eps:g}, full budget", scvar, scvar.value, f", b* = {b_star:g}")),
-        (spent, False, e.policy, (f"static CVaR_{eps:g}, {paid:g} of b* paid", scvar, scvar.value, "")),
+        (spent, False, e.policy,
+         (f"static CVaR_{eps:g}, {paid:g} of b* paid", scvar, scvar.value, f", {changed} cells changed from b*")),
         (sevar.policy.fallback, True, e.policy, (f"static EVaR_{eps:g}", sevar, sevar.value, "")),
     ]  # fmt: skip
     cell = _cell_inches(M, N, False)
-    fig, axes = plt.subplots(2, 3, figsize=(3 * (cell * N + 0.4), 2 * (cell * M + 0.85) + 0.4), squeeze=False)
+    fig, axes = plt.subplots(2, 3, figsize=(3 * (cell * N + 0.4), 2 * (cell * M + 1.1) + 0.5), squeeze=False)
     flat = axes.ravel()
     for ax, (pol, path, ref, (name, sol, value, note)) in zip(flat, panels, strict=False):
         n_diff = None if ref is None else differing_cells(pol, ref, goal).size

@@ -4,7 +4,8 @@ greyscale, fonts readable at the printed size, units on every axis.
 * **Palette**: Okabe & Ito's eight colours (*Color Universal Design*, 2008), safe for the common
   colour-vision deficiencies; :data:`COLORS` in a fixed order, black first.
 * **Greyscale**: a series is never told apart by colour alone: :func:`series` gives the ``i``-th
-  series its colour *and* a marker and a line style (:data:`MARKERS`, :data:`LINESTYLES`).
+  series its colour (:data:`SERIES_COLORS`: the palette without its yellow, which is for fills)
+  *and* a marker and a line style (:data:`MARKERS`, :data:`LINESTYLES`).
 * **Fonts**: at least :data:`MIN_FONT` points at the size the figure is saved (figures are saved
   at their own size, never scaled down): :data:`RC` sets every text element to that or more.
 * **Cells of a rover map**: :data:`CELL_COLORS` (free, obstacle, uncertain obstacle, start, goal)
@@ -28,6 +29,7 @@ from matplotlib.lines import Line2D
 
 __all__ = [
     "COLORS",
+    "SERIES_COLORS",
     "MARKERS",
     "LINESTYLES",
     "MIN_FONT",
@@ -45,7 +47,11 @@ __all__ = [
 #: Okabe-Ito: black, orange, sky blue, bluish green, yellow, blue, vermillion, reddish purple.
 COLORS = ("#000000", "#E69F00", "#56B4E9", "#009E73", "#F0E442", "#0072B2", "#D55E00", "#CC79A7")
 
-#: Markers in the order of :data:`COLORS`' series (filled shapes that differ in outline).
+#: The colours of lines and markers: :data:`COLORS` without the yellow, too light for a line or a
+#: marker on white (it stays for fills).
+SERIES_COLORS = tuple(c for c in COLORS if c != "#F0E442")
+
+#: Markers of the series, in order (filled shapes that differ in outline).
 MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
 
 #: Line styles in the same order (solid, dashed, dotted, dash-dot, then long patterns).
@@ -64,7 +70,7 @@ RC = {
     "legend.fontsize": MIN_FONT,
     "legend.title_fontsize": MIN_FONT,
     "figure.titlesize": 11,
-    "axes.prop_cycle": mpl.cycler(color=list(COLORS)),
+    "axes.prop_cycle": mpl.cycler(color=list(SERIES_COLORS)),
     "lines.linewidth": 1.5,
     "lines.markersize": 5,
     "axes.spines.top": False,
@@ -82,9 +88,12 @@ UNCERTIFIED = {"mfc": "none", "mec": "#777777"}
 
 def series(i: int) -> dict:
     """The ``i``-th series' colour, marker and line style (cycling), as keyword arguments of
-    ``Axes.plot``: ``ax.plot(x, y, **series(i), label=...)``."""
-    k = i % len(COLORS)
-    return {"color": COLORS[k], "marker": MARKERS[k], "linestyle": LINESTYLES[k]}
+    ``Axes.plot``: ``ax.plot(x, y, **series(i), label=...)``.
+
+    Colours cycle through :data:`SERIES_COLORS` (7), markers and line styles through their 8: the
+    first 56 series differ in colour, and the first 8 in marker and line style too."""
+    k = i % len(MARKERS)
+    return {"color": SERIES_COLORS[i % len(SERIES_COLORS)], "marker": MARKERS[k], "linestyle": LINESTYLES[k]}
 
 
 @contextlib.contextmanager
