@@ -198,16 +198,19 @@ def plot_policy(
     matplotlib Axes
     """
     with style.figure_style():
+        own = ax is None
         ax = _plot_policy(grid, policy, ax, legend, reference, path, reference_name)
         if title:
             ax.set_title(title)
+        if own:  # the legend right of the map stays inside the figure
+            ax.figure.tight_layout()
         style.finish(ax.figure)
     return ax
 
 
 def _plot_policy(grid, policy, ax, legend, reference, path, reference_name):
     if ax is None:
-        _, ax = plt.subplots(figsize=(0.4 * grid.N + (2.6 if legend else 0.6), 0.4 * grid.M + 0.6))
+        _, ax = plt.subplots(figsize=(0.4 * grid.N + (2.8 if legend else 0.6), 0.4 * grid.M + 0.8))
     cells = grid.as_array()
     ax.imshow(cells, origin="lower", cmap=ListedColormap(style.CELL_COLORS), vmin=0, vmax=4, interpolation="nearest",
               zorder=0)  # fmt: skip
@@ -323,8 +326,9 @@ def render_policy(
     start_k, goal_k = len(marks) + 1, len(marks) + 2
     text = _text_grid(kind, letter, pol, arrows, rows, cols, origin, start_k, goal_k)
     with style.figure_style():
-        if ax is None:
-            _, ax = plt.subplots(figsize=(0.4 * cols + 2.4, 0.4 * rows + 0.6))
+        own = ax is None
+        if own:
+            _, ax = plt.subplots(figsize=(0.4 * cols + 2.8, 0.4 * rows + 0.8))
         mark_colors = [MARK_COLORS[i % len(MARK_COLORS)] for i in range(len(marks))]
         colors = [style.CELL_COLORS[0], *mark_colors, style.CELL_COLORS[3], style.CELL_COLORS[4]]
         ax.imshow(kind.reshape(rows, cols), origin=origin, cmap=ListedColormap(colors), vmin=0, vmax=goal_k,
@@ -355,6 +359,8 @@ def render_policy(
         ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
         if title:
             ax.set_title(title)
+        if own:  # the legend right of the map stays inside the figure
+            ax.figure.tight_layout()
         style.finish(ax.figure)
     return text, ax
 
