@@ -161,7 +161,8 @@ def fig_convergence(*, M: int = 10, N: int = 10, risks=None, seed: int = 0):
     legend's iteration counts are the table's; VI also runs from ``J0 = 100`` and from a
     random start (``seed``). The iteration axis is logarithmic beyond 1 (``symlog``: Newton's
     residual at its start is iteration 0; PI and Newton take a handful, VI hundreds); a
-    residual of exactly 0 is drawn at :data:`RESIDUAL_FLOOR`.
+    residual of exactly 0 is drawn at :data:`RESIDUAL_FLOOR`. Where Newton takes PI's steps
+    (E is linear) their lines coincide; the markers tell them apart.
     """
     risks = (Expectation(), CVaR(0.3), EVaR(0.7)) if risks is None else risks
     ssp = paper_grid(M, N).ssp
