@@ -2,8 +2,10 @@
 
 Owns the paper's table next to ours (:mod:`~ssprisk.paper.reproduction`), the nine candidate
 models of the missing figures and the random-map study (:mod:`~ssprisk.paper.variants`), the
-figures (:mod:`~ssprisk.paper.figures`, matplotlib on first use) and the stored data
-(``ssprisk/paper/data``). May import everything except :mod:`ssprisk.cli`.
+figures (:mod:`~ssprisk.paper.figures`, matplotlib on first use), the diagram of the candidate
+models next to an obstacle (:mod:`~ssprisk.paper.model_diagrams`), static EVaR's bracket closing
+over beta (:mod:`~ssprisk.paper.evar_bracket`) and the stored data (``ssprisk/paper/data``). May
+import everything except :mod:`ssprisk.cli`.
 """
 
 from ssprisk.paper.reproduction import (
