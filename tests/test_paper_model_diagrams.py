@@ -2,6 +2,7 @@
 (evar_bracket.py): their numbers are the models' and the solves' own, checked independently."""
 
 import dataclasses
+import itertools
 
 import matplotlib
 
@@ -18,6 +19,9 @@ from ssprisk.paper.model_diagrams import DIAGRAM_OBSTACLE, cell_transitions, fig
 from ssprisk.paper.variants import MODEL_VARIANTS
 from ssprisk.rover.grid import ACTIONS, paper_grid
 from ssprisk.rover.gridworld import hazard_cells, slip_kernel, step_targets
+from ssprisk.static.entropic import ERMResult
+from ssprisk.static.evar import evar_search
+from ssprisk.status import ILL_POSED, OPTIMAL
 
 
 @pytest.fixture(autouse=True)
@@ -99,12 +103,33 @@ def test_the_replayed_search_solves_the_recorded_points_and_ends_on_the_recorded
     assert solves_needed(trace, sol.settings.tol_for("evar")) == len(trace)  # it stops when the tolerance is met
 
 
-def test_the_bracket_only_closes(evar_4x5):
-    _, _, trace = evar_4x5
+def _dense_brackets(grid, sol):
+    """The EVaR bracket after every prefix of the solves: the search rerun with max_solves = k for each k."""
+    e = ssprisk.solve(grid.ssp, "e")
+    j0 = float(e.J[grid.ssp.start])
+    recorded = {
+        b: ERMResult(b, up, lo, up, np.empty(0), np.empty(0, int), ILL_POSED if lo == np.inf else OPTIMAL, "")
+        for b, lo, up in sol.stats.beta_points
+    }
+    out = {}
+    for k in range(5, len(recorded) + 1):
+        r = evar_search(lambda b, w: recorded[b], j0 * (1 - e.stats.error_bound), 0.3, 1 / j0, tol=0.0, max_solves=k)
+        out[k] = (r.lower, r.upper)
+    return out
+
+
+def test_the_trace_brackets_are_those_after_every_prefix_of_the_solves(evar_4x5):
+    grid, sol, trace = evar_4x5
+    dense = _dense_brackets(grid, sol)
     done = trace.dropna(subset=["upper"])
-    assert trace.upper.isna().sum() == 4  # the search starts from five points
-    assert (np.diff(done.upper) <= 1e-12 * done.upper.iloc[0]).all()
-    assert (np.diff(done.lower) >= -1e-12 * done.upper.iloc[0]).all()
+    assert len(done) >= 10 and done.index[0] == 5 and done.index[-1] == len(trace)
+    for k, row in done.iterrows():
+        assert (row.lower, row.upper) == pytest.approx(dense[k], rel=1e-15)
+    widths = {k: (up - lo) / abs(up) for k, (lo, up) in dense.items()}
+    for tol in (1e-3, 1e-4):  # the trace's tols: the first solve that reaches them, exactly
+        assert solves_needed(trace, tol) == min((k for k, w in widths.items() if w <= tol), default=None)
+    ks = sorted(widths)
+    assert all(widths[b] <= widths[a] for a, b in itertools.pairwise(ks))  # the bracket only closes
     finite = np.isfinite(trace.erm_upper)
     assert (trace.erm_lower[finite] <= trace.erm_upper[finite]).all()
 

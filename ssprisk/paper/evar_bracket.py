@@ -10,10 +10,10 @@ bracket (``stats.beta_points``, sorted by :math:`\beta`) and the final EVaR brac
 
 The order follows from the record: the search is deterministic given its points' brackets, so
 :func:`bracket_trace` runs :func:`~ssprisk.static.evar.evar_search` itself on the recorded
-brackets (no ERM is solved again), once per prefix of the solves, and checks that the replay
-asks for exactly the recorded points and ends on the recorded bracket. :func:`fig_evar_bracket`
-draws the result: :math:`g` over :math:`\beta` with each point's certified interval, and the
-bracket's relative width against the number of ERM solves.
+brackets (no ERM is solved again) and checks that the replay asks for exactly the recorded points
+and ends on the recorded bracket; replays stopped at looser tolerances give the bracket on the way.
+:func:`fig_evar_bracket` draws the result: :math:`g` at the points solved, and the bracket's ends
+and relative width against the number of ERM solves.
 """
 
 from __future__ import annotations
@@ -45,8 +45,13 @@ def _recorded(beta: float, lower: float, upper: float) -> ERMResult:
     return ERMResult(beta, value, lower, upper, np.empty(0), np.empty(0, dtype=np.int64), status, "")
 
 
-def bracket_trace(ssp: SSP, solution: StaticSolution) -> pd.DataFrame:
-    r"""The EVaR bracket of a static EVaR solve after each of its ERM solves, in the search's order.
+def bracket_trace(ssp: SSP, solution: StaticSolution, *, tols=(1e-3, 1e-4), levels: int = 30) -> pd.DataFrame:
+    r"""The ERM solves of a static EVaR solve in the search's order, with the EVaR bracket as it closes.
+
+    The bracket is given after the solves where its relative width first falls to each of
+    ``levels`` tolerances, spaced evenly in log between its width after the first five solves
+    and its final width, and to each of ``tols`` (one replay each, stopped at that tolerance: the
+    row is exact, and no earlier solve reaches it), and after the first five and the last solve.
 
     Parameters
     ----------
@@ -54,6 +59,10 @@ def bracket_trace(ssp: SSP, solution: StaticSolution) -> pd.DataFrame:
         The model ``solution`` was solved on.
     solution : StaticSolution
         A :func:`ssprisk.solve_static` answer of an EVaR (``method == "evar_bracket"``).
+    tols : sequence of float
+        Tolerances whose first solve :func:`solves_needed` reads from the trace exactly.
+    levels : int
+        How many further tolerances to give the bracket at (the curve of :func:`fig_evar_bracket`).
 
     Returns
     -------
@@ -61,8 +70,9 @@ def bracket_trace(ssp: SSP, solution: StaticSolution) -> pd.DataFrame:
         One row per ERM solve, in order (index ``solve``, from 1): ``beta`` (the point solved),
         ``erm_lower, erm_upper`` (its certified ERM bracket, ``inf`` where ERM is infinite or
         undecided), ``g_lower, g_upper`` (the same plus :math:`\log(1/\varepsilon)/\beta`), and
-        ``lower, upper, rel_width`` (the EVaR bracket after this solve and ``(upper - lower) /
-        upper``; NaN before the search's five starting points are solved).
+        ``lower, upper, rel_width``: the EVaR bracket after this solve and ``(upper - lower) /
+        upper``, at the solves described above (NaN at the others; the search starts from five
+        points, so there is none before the fifth).
 
     Raises
     ------
@@ -87,18 +97,26 @@ def bracket_trace(ssp: SSP, solution: StaticSolution) -> pd.DataFrame:
         order.append(beta)
         return points[beta]
 
-    tol = solution.settings.tol_for("evar")
-    final = evar_search(lookup, e_lower, eps, 1.0 / j0, tol=tol, max_solves=len(points))
-    if len(order) != len(points) or (final.lower, final.upper) != tuple(solution.stats.bracket):
+    def replay(tol: float, max_solves: int) -> tuple[int, float, float]:
+        order.clear()
+        r = evar_search(lookup, e_lower, eps, 1.0 / j0, tol=tol, max_solves=max_solves)
+        return len(order), r.lower, r.upper
+
+    n, lo, up = replay(solution.settings.tol_for("evar"), len(points))
+    solved = list(order)
+    if n != len(points) or (lo, up) != tuple(solution.stats.bracket):
         raise ValueError("the replayed search does not end on the solve's bracket")
-    solved, rows = list(order), []
+    at = {n: (lo, up)}
+    k5, lo5, up5 = replay(0.0, 5)
+    at[k5] = (lo5, up5)
+    widths = np.geomspace((up5 - lo5) / abs(up5), max((up - lo) / abs(up), 1e-300), levels)
+    for tol in (*widths, *tols):
+        k, lo_k, up_k = replay(float(tol), n)
+        at[k] = (lo_k, up_k)
+    rows = []
     for k, beta in enumerate(solved, start=1):
         r = points[beta]
-        lower = upper = np.nan
-        if k >= 5:  # the search starts from five points
-            order.clear()
-            at_k = evar_search(lookup, e_lower, eps, 1.0 / j0, tol=tol, max_solves=k)
-            lower, upper = at_k.lower, at_k.upper
+        lower, upper = at.get(k, (np.nan, np.nan))
         rows.append({"solve": k, "beta": beta, "erm_lower": r.lower, "erm_upper": r.upper,
                      "g_lower": r.lower + L / beta, "g_upper": r.upper + L / beta, "lower": lower, "upper": upper,
                      "rel_width": (upper - lower) / abs(upper)})  # fmt: skip
@@ -107,7 +125,8 @@ def bracket_trace(ssp: SSP, solution: StaticSolution) -> pd.DataFrame:
 
 def solves_needed(trace: pd.DataFrame, tol: float) -> int | None:
     """The number of ERM solves after which the bracket of :func:`bracket_trace` is within ``tol``
-    (relative to its upper end); None when it never is."""
+    (relative to its upper end): exact for the trace's ``tols`` (and its own tolerance), an upper
+    bound for others; None when it never is."""
     hit = trace.index[trace.rel_width.to_numpy() <= tol]
     return int(hit[0]) if len(hit) else None
 
@@ -118,8 +137,9 @@ def fig_evar_bracket(trace: pd.DataFrame, *, tols=(1e-3, 1e-4), title: str | Non
     Left: :math:`g(\beta) = \mathrm{ERM}^*_\beta + \log(1/\varepsilon)/\beta` at every
     :math:`\beta` solved (colour: the order of the solve; the axis is cut at twice the final value,
     and the :math:`\beta` where ERM is certified infinite are marked along the top), with the final
-    EVaR bracket. Middle: the bracket's lower and upper ends after each ERM solve. Right: its
-    relative width, with a line per tolerance of ``tols`` and the number of solves that reach it.
+    EVaR bracket. Middle: the bracket's lower and upper ends against the number of ERM solves (at the
+    solves where the trace gives them). Right: its relative width, with a line per tolerance of
+    ``tols`` and the number of solves that reach it (:func:`solves_needed`).
 
     Parameters
     ----------
