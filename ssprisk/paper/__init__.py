@@ -5,8 +5,10 @@ models of the missing figures and the random-map study (:mod:`~ssprisk.paper.var
 figures (:mod:`~ssprisk.paper.figures`, matplotlib on first use), the per-cell maps of J* and of
 the nominal and worst-case visits (:mod:`~ssprisk.paper.value_maps`, matplotlib too), the exact
 cost distributions of several policies side by side and their exceedance curves
-(:mod:`~ssprisk.paper.cost_distributions`, matplotlib too) and the stored data
-(``ssprisk/paper/data``). May import everything except :mod:`ssprisk.cli`.
+(:mod:`~ssprisk.paper.cost_distributions`, matplotlib too), the diagram of the candidate models
+next to an obstacle (:mod:`~ssprisk.paper.model_diagrams`), static EVaR's bracket closing over
+beta (:mod:`~ssprisk.paper.evar_bracket`) and the stored data (``ssprisk/paper/data``). May import
+everything except :mod:`ssprisk.cli`.
 """
 
 from ssprisk.paper.reproduction import (
