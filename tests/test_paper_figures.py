@@ -431,3 +431,23 @@ def test_static_vs_nested_draws_both_objectives_from_es_point_and_the_floor():
             assert list(lines[obj].get_ydata()) == [0.4, fr, fr, fr, fr]  # from E's point, one per measure
             assert lines[obj].get_linestyle() == "None"  # the measures are categories
         assert list(lines["collision floor"].get_ydata()) == [0.3, 0.3]
+
+
+def test_the_style_context_keeps_the_interactive_mode_its_body_sets():
+    # the inline backend of a notebook turns interactive mode on when its first figure loads it: the
+    # context must not revert that, or no later figure of the notebook is shown
+    import matplotlib as mpl
+
+    from ssprisk.paper.style import figure_style
+
+    was = mpl.is_interactive()
+    try:
+        mpl.interactive(False)
+        with figure_style():
+            mpl.interactive(True)
+        assert mpl.is_interactive()
+        with figure_style():
+            assert mpl.rcParams["legend.fontsize"] >= 8
+        assert mpl.is_interactive()
+    finally:
+        mpl.interactive(was)

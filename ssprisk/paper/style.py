@@ -98,9 +98,21 @@ def series(i: int) -> dict:
 
 @contextlib.contextmanager
 def figure_style():
-    """A context in which figures follow this module's settings (:data:`RC`)."""
-    with mpl.rc_context(RC):
-        yield
+    """A context in which figures follow this module's settings (:data:`RC`).
+
+    The interactive mode set inside the context is kept: a notebook's inline backend loads with
+    its first figure and turns interactive mode on; reverting that with the other settings would
+    keep every later figure of the notebook from being shown."""
+    kept = {}
+    try:
+        with mpl.rc_context(RC):
+            try:
+                yield
+            finally:
+                kept["interactive"] = mpl.is_interactive()
+    finally:
+        if kept:
+            mpl.interactive(kept["interactive"])
 
 
 def finish(fig):
