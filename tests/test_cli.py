@@ -59,6 +59,7 @@ def test_demo(capsys):
     assert "Proposition 2 bound: 2" in out and "3.5" in out and "inf" in out
 
 
+@pytest.mark.xdist_group("two_runs")  # on the worker that computes the shared quick run: no wait
 def test_reproduce_quick_writes_outputs(quick_run):
     tmp_path = quick_run.out
     for name in ("table1.csv", "table1.md", "claims.csv", "sensitivity.csv", "model_panel.csv", "policies_10x10.png",

@@ -17,7 +17,7 @@ import pytest
 import ssprisk
 from conftest import QUICK, default_sigint
 from ssprisk.api import solve
-from ssprisk.cli import build_parser, main
+from ssprisk.cli import _reproduce_tables, build_parser, main
 from ssprisk.montecarlo import simulate
 from ssprisk.risk import CVaR
 from ssprisk.rover import grid as rover_module
@@ -33,10 +33,13 @@ DATA_FILES = ("table1.csv", "table1.md", "sensitivity.csv", "claims.csv", "model
 
 @pytest.fixture(scope="module")
 def two_runs(tmp_path_factory, request):
-    """Two independent quick runs into fresh folders: the session's shared run (read only) and one
-    of this module's own, computed first, so that it runs while another worker computes the shared one."""
+    """Two independent quick runs into fresh folders: the session's shared run (read only) and one of
+    this module's own, computed first, so that it runs while another worker computes the shared one.
+    The second computes the data files only (``reproduce``'s tables, the step before its figures,
+    which are no data files): their bytes are what must not depend on the run."""
     second = tmp_path_factory.mktemp("run1")
-    assert main([*QUICK, "--out", str(second)]) == 0
+    args = build_parser().parse_args([*QUICK, "--out", str(second)])
+    _reproduce_tables(args, second, args.runs, {})
     return [request.getfixturevalue("quick_run").out, second]
 
 
@@ -77,8 +80,9 @@ def test_the_manifest_lists_every_output_with_its_checksum_versions_seeds_and_ti
     assert doc["timings_s"]["total"] >= doc["timings_s"]["table1"] > 0
 
 
-def test_a_rerun_into_a_complete_run_is_refused_without_force(two_runs, capsys):
-    out = two_runs[1]
+def test_a_rerun_into_a_complete_run_is_refused_without_force(two_runs, tmp_path, capsys):
+    out = tmp_path / "run"
+    shutil.copytree(two_runs[0], out)
     before = digests(out)
     rc = main([*QUICK, "--out", str(out)])
     err = capsys.readouterr().err

@@ -78,6 +78,7 @@ def test_sensitivity_shape_and_monotone_in_slip():
         assert g.sort_values("slip").J.is_monotonic_increasing
 
 
+@pytest.mark.xdist_group("two_runs")  # on the worker that computes the shared quick run: no wait
 def test_figures_are_written(quick_run):
     """figures.main, as ``reproduce --quick`` calls it, writes every figure as PNG and PDF."""
     paths = [p for p in quick_run.out.iterdir() if p.suffix in (".png", ".pdf")]

@@ -85,6 +85,7 @@ def test_figures_save_interrupted_in_the_pdf_keeps_both_previous_files(tmp_path,
     assert not plt.fignum_exists(fig.number)  # closed even when interrupted
 
 
+@pytest.mark.xdist_group("two_runs")  # on the worker that computes the shared quick run: no wait
 def test_reproduce_interrupted_while_drawing_keeps_the_earlier_run(tmp_path, monkeypatch, capsys, quick_run):
     """A run stopped in its third figure: the outputs are staged, so every file of the earlier
     run is exactly as it was, nothing new appears, and no staging folder or temporary file is left."""
