@@ -17,7 +17,7 @@ import pytest
 import ssprisk
 from conftest import QUICK, default_sigint
 from ssprisk.api import solve
-from ssprisk.cli import _reproduce_tables, build_parser, main
+from ssprisk.cli import build_parser, main, reproduce_tables
 from ssprisk.montecarlo import simulate
 from ssprisk.risk import CVaR
 from ssprisk.rover import grid as rover_module
@@ -39,7 +39,7 @@ def two_runs(tmp_path_factory, request):
     which are no data files): their bytes are what must not depend on the run."""
     second = tmp_path_factory.mktemp("run1")
     args = build_parser().parse_args([*QUICK, "--out", str(second)])
-    _reproduce_tables(args, second, args.runs, {})
+    reproduce_tables(args, second, args.runs, {})
     return [request.getfixturevalue("quick_run").out, second]
 
 

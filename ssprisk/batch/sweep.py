@@ -537,6 +537,8 @@ def sweep(
         (params, key, int(seed), model) for (params, model), key in zip(tasks, keys, strict=True) if key not in have
     ]
     fresh = _run_jobs(executor, jobs, workers, folder, flush_every, progress, total=len(keys), initial=len(have))
+    position = {k: i for i, k in enumerate(keys)}
+    fresh.sort(key=lambda rec: position[rec["key"]])  # task order, not completion order: the columns' order too
     frames = [f for f in (done[done["key"].isin(have)], pd.DataFrame.from_records(fresh)) if len(f)]
     records = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=["key"])
     result = _in_task_order(records, keys, list(dict.fromkeys(k for params, _ in tasks for k in params)))

@@ -130,7 +130,11 @@ def _stage_manifest(stage: Path, args, **fields) -> list[str]:
     return names
 
 
-def _reproduce_tables(args, stage: Path, runs: int, timings: dict):
+def reproduce_tables(args, stage: Path, runs: int, timings: dict):
+    """The data files of ``ssprisk reproduce`` (``args``: its parsed command line) written into
+    ``stage``, with ``runs`` Monte Carlo runs per row; the stages' seconds go into ``timings``.
+    Returns ``(table, sensitivity, claims, model_panel, static_panel, safety_panel)`` for the figures.
+    No data file holds a timing, so two runs write byte-identical files."""
     t0 = time.perf_counter()
     table = table1(runs=runs, include_dcp=not args.no_dcp and not args.quick, progress=args.progress)
     timings["table1"] = time.perf_counter() - t0
@@ -189,7 +193,7 @@ def _reproduce(args) -> int:
     t_start = time.perf_counter()
     timings: dict[str, float] = {}
     with staged_folder(out) as stage:  # an interrupt leaves the previous run as it was
-        table, sens, claims, panel, static, safety = _reproduce_tables(args, stage, runs, timings)
+        table, sens, claims, panel, static, safety = reproduce_tables(args, stage, runs, timings)
         from ssprisk.paper import figures  # matplotlib only when drawing
 
         t0 = time.perf_counter()
