@@ -39,7 +39,7 @@ from ssprisk.paper.reproduction import QUICK_SLIPS, SLIPS, sensitivity, table1
 from ssprisk.paper.safety import safety_panel
 from ssprisk.paper.static_compare import TABLE1_MODEL, static_panel
 from ssprisk.paper.variants import model_panel, stored_study
-from ssprisk.risk import CVaR, EVaR, Expectation
+from ssprisk.risk import CVaR, EVaR, Expectation, MeanSemideviation
 from ssprisk.rover.grid import paper_grid
 from ssprisk.runtime.outputs import atomic_path
 from ssprisk.solvers.bounds import robust_certificate
@@ -113,27 +113,31 @@ def _certified(frame) -> np.ndarray:
 
 
 @style.styled
-def fig_worst_case(v=(0.0, 1.0, 2.0, 4.0, 8.0), p=(0.3, 0.3, 0.2, 0.15, 0.05), *, eps=(1.0, 0.7, 0.3, 0.1)):
-    """The dual representation: the worst-case distributions of CVaR and EVaR against p.
+def fig_worst_case(v=(0.0, 1.0, 2.0, 4.0, 8.0), p=(0.3, 0.3, 0.2, 0.15, 0.05), *, eps=(1.0, 0.7, 0.3, 0.1),
+                   kappa=(0.0, 0.25, 0.5, 1.0)):  # fmt: skip
+    """The dual representation: the worst-case distributions of CVaR, EVaR and MSD against p.
 
-    One bar per outcome and tail mass ε (ε = 1: the nominal p itself, the expectation), each
-    series with its colour and its hatch.
+    One bar per outcome and level (tail mass ε for CVaR and EVaR, ε = 1 the nominal p itself, the
+    expectation; κ for the mean-semideviation MSD_κ, κ = 0 the expectation), each series with its
+    colour and its hatch.
     """
     v, p = np.asarray(v, float), np.asarray(p, float)
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.4), sharey=True)
-    width = 0.8 / (len(eps) + 1)
+    panels = ((CVaR, "ε", eps), (EVaR, "ε", eps), (MeanSemideviation, "κ", kappa))
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6), sharey=True)
     x = np.arange(v.size)
-    for ax, cls in zip(axes, (CVaR, EVaR), strict=True):
+    for ax, (cls, symbol, levels) in zip(axes, panels, strict=True):
+        width = 0.8 / (len(levels) + 1)
         ax.bar(x - 0.4 + width / 2, p, width, color="#bbbbbb", edgecolor="#333333", lw=0.6, label="p (nominal)")
-        for i, e in enumerate(eps):
-            r = cls(e)
+        for i, level in enumerate(levels):
+            r = cls(level)
             q = r.worst_case(v, p)
-            label = f"ε = {e:g}: ρ = {r.value(v, p):.3f}"
+            label = f"{symbol} = {level:g}: ρ = {r.value(v, p):.3f}"
             ax.bar(x - 0.4 + width * (i + 1.5), q, width, color=style.series(i + 1)["color"], edgecolor="#333333",
                    lw=0.6, hatch=HATCHES[(i + 1) % len(HATCHES)], label=label)  # fmt: skip
         ax.set_xticks(x, [f"{c:g}" for c in v])
         ax.set_xlabel("cost outcome v (cost units)")
-        ax.set_title(f"{cls.__name__}: worst-case q in the risk envelope")
+        name = "MSD_κ" if cls is MeanSemideviation else cls.__name__
+        ax.set_title(f"{name}: worst-case q in the risk envelope")
         ax.legend()
     axes[0].set_ylabel("probability")
     fig.tight_layout()
