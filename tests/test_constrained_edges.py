@@ -148,3 +148,15 @@ def test_a_row_holds_only_when_its_certified_upper_end_is_within_the_bound():
     sol = solve_constrained(ssp, "e", {"P(failure)": 0.05})
     (row,) = sol.constraints
     assert row.holds and row.active and row.value + row.error <= 0.05 + 1e-8
+
+
+@pytest.mark.parametrize(("bound", "holds"), [(0.1, False), (0.2 - 1e-6, False), (0.2, True), (0.3, True)])
+def test_a_fixed_policys_row_holds_exactly_when_its_value_is_within_the_bound(bound, holds):
+    from ssprisk.constrained.certify import certify_policy
+    from ssprisk.constrained.functionals import expected_cost, parse_constraints
+
+    ssp = SSP.from_transitions(DOCK, start="home", goal="dock", failure="crash")
+    dash = _one_hot(ssp, {"home": "dash"})  # P(crash) = 0.2 exactly
+    (con,) = parse_constraints(ssp, {"P(failure)": bound}, None)
+    _, _, (row,), _ = certify_policy(ssp, dash, expected_cost(ssp), [con], 1e-8)
+    assert row.value == pytest.approx(0.2, abs=1e-15) and row.holds is holds

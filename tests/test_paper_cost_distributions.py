@@ -66,7 +66,7 @@ def test_failure_probabilities_go_to_the_titles_and_units_to_the_axes(shortcut):
     fig = plot_cost_distributions(sols, failure=fail, unit="hours")
     assert len(fig.axes) == len(sols) + 1  # the exceedance panel last
     for ax, (name, p) in zip(fig.axes, fail.items(), strict=False):
-        assert ax.get_title() == f"{name}\nP(failure) = {100 * p:.1f}%"
+        assert ax.get_title() == f"{name}\nP(failure) = {100 * p:.2g}%"  # two digits, however rare
     for ax in fig.axes:
         assert "[hours]" in ax.get_xlabel()
     assert "[probability]" in fig.axes[0].get_ylabel() and "[probability]" in fig.axes[-1].get_ylabel()
@@ -98,10 +98,21 @@ def test_the_exceedance_curve_is_the_mass_above_each_cost(shortcut):
     for ln, sol in zip(steps, sols.values(), strict=True):
         d = sol.distribution
         x, y = ln.get_xdata(), ln.get_ydata()
-        assert y[0] == 1.0 and x[0] == 0.0
+        assert y[0] == pytest.approx(1.0, abs=1e-12) and x[0] == 0.0
         assert y.min() >= 1e-4  # cut at the axis' floor
         for c, p in zip(x[1:], y[1:], strict=True):
             assert p == pytest.approx(d.probs[d.support > c].sum() + d.tail, abs=1e-15)
+
+
+def test_the_exceedance_curve_counts_the_tail_once_and_no_failure():
+    # atoms 1, 2 (0.5, 0.2), a tail of 0.2 beyond max_cost and a failure mass of 0.1 with no cost
+    d = CostDistribution(support=np.array([1.0, 2.0]), probs=np.array([0.5, 0.2]), tail=0.2, max_cost=10.0,
+                         failure=0.1)  # fmt: skip
+    ax = plot_exceedance({"p": d}, min_prob=1e-6)
+    (line,) = [ln for ln in ax.get_lines() if ln.get_label() == "p"]
+    x, y = line.get_xdata(), line.get_ydata()
+    np.testing.assert_allclose(x[:3], [0.0, 1.0, 2.0])
+    np.testing.assert_allclose(y, [0.9, 0.4, 0.2, 0.2])  # P(C > c): 0.7 + 0.2 before, 0.2 + 0.2 after 1, 0.2 after 2
 
 
 def test_bad_input_is_refused():

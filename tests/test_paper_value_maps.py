@@ -140,3 +140,19 @@ def test_occupancy_of_a_given_solution_follows_its_policy_and_says_so(grid):
     _, worst = value_maps.occupancies(grid, "cvar:0.3", sol)
     maps = [ax for ax in fig.axes if ax.images and ax.get_title()]
     np.testing.assert_array_equal(np.ma.getdata(maps[1].images[0].get_array()).ravel(), worst.occupancy)
+
+
+def test_the_worst_case_of_another_measures_policy_uses_its_own_nested_value():
+    # the E-optimal policy's worst case under CVaR_0.3 is the worst case of its CVaR_0.3 value, not of J_E
+    from ssprisk.rover.analyses import worst_case_chain
+
+    grid = ssprisk.rover.paper_grid(4, 5)
+    e = ssprisk.solve(grid.ssp, "e")
+    own = ssprisk.evaluate_policy(grid.ssp, "cvar:0.3", e.policy)
+    given = worst_case_chain(grid, ssprisk.CVaR(0.3), e)
+    direct = worst_case_chain(grid, ssprisk.CVaR(0.3), own)
+    np.testing.assert_allclose(given.occupancy, direct.occupancy, rtol=1e-12)
+    # and the expected cost along that chain is the policy's CVaR_0.3 value (the robust MDP's value)
+    assert float(given.occupancy @ grid.ssp.cost[np.arange(grid.ssp.n_states), e.policy]) == pytest.approx(
+        own.value_at(), rel=1e-8
+    )

@@ -326,7 +326,7 @@ def _without_the_scan(ssp: SSP, measure, tail: Constraint, linear: list, scale: 
     relaxed = finish(ssp, measure, f0, linear, solve_linear(ssp, f0, linear, s), quiet, t0)
     if relaxed.status == INFEASIBLE:
         rows = list(relaxed.constraints)
-        rows.insert(tail_at, ConstraintValue(tail.spec, tail.bound, np.nan, np.inf, False))
+        rows.insert(tail_at, ConstraintValue(tail.spec, tail.bound, np.nan, np.inf, False, holds=False))
         return dataclasses.replace(relaxed, constraints=tuple(rows), settings=s, wall_time=time.perf_counter() - t0)
     slack = slack_of(tail, s.tol)
     if relaxed.status == OPTIMAL:
@@ -493,7 +493,7 @@ def infeasible_answer(ssp, measure, cons, s, t0, why: str, method: str = "budget
 
 def _infeasible(ssp, measure, cons, s, t0, why: str, method: str = "budget"):
     J = np.full(ssp.n_states, np.inf)
-    rows = tuple(ConstraintValue(c.spec, c.bound, np.nan, np.inf, False) for c in cons)
+    rows = tuple(ConstraintValue(c.spec, c.bound, np.nan, np.inf, False, holds=False) for c in cons)
     sol = ConstrainedSolution(J=J, policy=None, status=INFEASIBLE, risk=measure, message=f"no policy: {why}",
                               settings=s, wall_time=time.perf_counter() - t0, start=ssp.start, constraints=rows,
                               method=method,

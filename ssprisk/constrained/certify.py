@@ -62,7 +62,7 @@ def finish(ssp: SSP, measure, f: Functional, cons: list, cand: Candidate, s: Con
              "lp_status": cand.lp_status, **extra.pop("stats", {})}  # fmt: skip
     if cand.policy is None:
         J[ssp.start] = np.inf  # no policy meets the bounds: the constrained minimum is +inf
-        rows = tuple(ConstraintValue(c.spec, c.bound, np.nan, np.inf, False, float(found), float(lower))
+        rows = tuple(ConstraintValue(c.spec, c.bound, np.nan, np.inf, False, float(found), float(lower), holds=False)
                      for c, (found, lower) in zip(cons, cand.least, strict=True))  # fmt: skip
         broken = [f"{r.spec} <= {r.bound:g}: the least any policy attains is {r.least:.6g}"
                   + (" (certified)" if r.least_lower > r.bound else f" (certified only >= {r.least_lower:.6g})")

@@ -18,11 +18,12 @@ from ssprisk.model.mdp import SSP
 
 __all__ = ["solve_linear", "LP_MAX_PAIRS"]
 
-#: ``method="auto"`` takes the LP for one linear constraint on a model with at most this many available
-#: pairs (HiGHS beats the Lagrangian's SSP solves there, whose cost is their per-call overhead:
-#: FrozenLake 8x8, 256 pairs, 35 against 62 ms; rover 24x24 with a crash outcome, 2,304 pairs, 75
-#: against 86 ms; 32x32, 4,096 pairs, 196 against 129 ms; 100x100, 9.6 against 1.2 s), the Lagrangian
-#: above it (or when HiGHS fails on a small model).
+#: ``method="auto"`` takes the LP for one active linear constraint on a model with at most this many
+#: available pairs (``SSP.available.sum()``; HiGHS beats the Lagrangian's SSP solves there, whose cost
+#: is their per-call overhead: FrozenLake 8x8, 258 pairs, 21 against 56 ms; rover 24x24 with a crash
+#: outcome, 2,304 pairs, 75 against 86 ms; 32x32, 4,096 pairs, 196 against 129 ms; 100x100, 9.6
+#: against 1.2 s), the Lagrangian above it. An inactive constraint is found first (one SSP solve, as
+#: the Lagrangian does); if HiGHS fails on a small model, the Lagrangian answers.
 LP_MAX_PAIRS = 2500
 
 
@@ -37,17 +38,21 @@ def solve_linear(ssp: SSP, f: Functional, cons: list, s: ConstrainedSettings) ->
         return Candidate(pi, (), point.lower, "unconstrained", solves=ws.solves)
     small = int(ssp.available.sum()) <= LP_MAX_PAIRS
     method = s.method if s.method != "auto" else ("lagrangian" if len(cons) == 1 and not small else "lp")
-    cand = None
+    cand, lp_error = None, None
     if method == "lp" and s.method == "auto" and len(cons) == 1:  # a small model: the LP, else the Lagrangian
         ws = WeightedSolver(ssp, f, cons[0].functional, s.tol)
         p0 = ws.at(0.0)
         if meets_bound(ws, ws.vertex(p0).G, cons[0].bound):  # inactive: the risk-neutral optimum, as the Lagrangian
-            return Candidate(_one_hot(ssp, p0.policy), (0.0,), p0.lower, "unconstrained", solves=1, evaluations=1,
-                             vertices=1)  # fmt: skip
+            return Candidate(_one_hot(ssp, p0.policy), (0.0,), p0.lower, "unconstrained", solves=ws.solves,
+                             evaluations=ws.evaluations, vertices=1)  # fmt: skip
         try:
-            return solve_lp(ssp, f, cons, s.tol)
-        except SolverError:
-            method = "lagrangian"
+            cand = solve_lp(ssp, f, cons, s.tol)
+        except SolverError as exc:  # HiGHS failed: the Lagrangian, and the LP is not tried again
+            lp_error, method = exc, "lagrangian"
+        else:
+            cand.solves += ws.solves
+            cand.evaluations += ws.evaluations
+            return cand
     if method == "lagrangian":
         if len(cons) != 1:
             raise ValueError(f"method='lagrangian' takes one linear constraint, got {len(cons)}; use method='lp'")
@@ -56,6 +61,8 @@ def solve_linear(ssp: SSP, f: Functional, cons: list, s: ConstrainedSettings) ->
             (_, lower), con = cand.least[0], cons[0]
             if not lower > con.bound:  # infeasibility not proved: the LP decides
                 cand = None
+    if cand is None and lp_error is not None:  # neither method has an answer: HiGHS's failure says why
+        raise lp_error
     if cand is None:  # the LP, asked for, or the fallback of a degenerate breakpoint or an unproved verdict
         cand = solve_lp(ssp, f, cons, s.tol)
     return cand

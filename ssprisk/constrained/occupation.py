@@ -130,11 +130,16 @@ class Farkas:
     lower: float
     rhs: float
     proved: bool
+    slack: float = 0.0
+    phase_one: str = ""
 
     def __str__(self) -> str:
+        if self.phase_one:
+            return f"the phase-one LP gave no weights: HiGHS: {self.phase_one}"
         w = ", ".join(f"{x:.6g}" for x in self.weights)
         rel = ">" if self.proved else "is not certified above"
-        return f"with weights ({w}), the least weighted sum of any policy, {self.lower:.10g}, {rel} {self.rhs:.10g}"
+        bound = f"{self.rhs:.10g}" + (f" + slack {self.slack:.2g}" if self.slack else "")
+        return f"with weights ({w}), the least weighted sum of any policy, {self.lower:.10g}, {rel} {bound}"
 
 
 def joint_infeasibility(ssp: SSP, cons: list, pairs, A_eq, b_eq, G, d, J_E, tol: float) -> Farkas:
@@ -153,13 +158,13 @@ def joint_infeasibility(ssp: SSP, cons: list, pairs, A_eq, b_eq, G, d, J_E, tol:
     res = linprog(c, A_ub=A_ub, b_ub=d, A_eq=A_eq1, b_eq=b_eq, bounds=(0, None), method="highs",
                   options=HIGHS_OPTIONS)  # fmt: skip
     if res.status != 0:
-        return Farkas((np.nan,) * m, -np.inf, np.nan, False)
+        return Farkas((np.nan,) * m, -np.inf, np.nan, False, phase_one=str(res.message))
     lam = np.clip(-np.asarray(res.ineqlin.marginals, dtype=float), 0.0, None)
     cost = sum(w * con.functional.cost for w, con in zip(lam, cons, strict=True))
     rhs = float(lam @ d)
     slack = sum(w * constraint_slack(con.functional.kind, con.bound, tol) for w, con in zip(lam, cons, strict=True))
     _, lower, _ = least_value(ssp, cost, J_E, rhs + slack, tol)
-    return Farkas(tuple(float(w) for w in lam), float(lower), rhs, bool(lower > rhs + slack))
+    return Farkas(tuple(float(w) for w in lam), float(lower), rhs, bool(lower > rhs + slack), float(slack))
 
 
 def _dual_bound(ssp: SSP, f: Functional, cons: list, mu: np.ndarray, tol: float) -> tuple[float, int]:

@@ -74,7 +74,7 @@ class ConstraintValue:
     active: bool
     least: float = float("nan")
     least_lower: float = float("nan")
-    holds: bool = False
+    holds: bool = field(kw_only=True)  # no default: every row states it (an infeasible problem's: False)
 
 
 @dataclass(frozen=True)

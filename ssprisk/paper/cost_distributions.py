@@ -84,7 +84,9 @@ def plot_exceedance(distributions: Mapping, *, unit: str = "cost units", ax=None
     -----
     The curve is a right-continuous step function: at a cost ``c`` it is the probability of the
     atoms above ``c`` plus the unpropagated ``tail`` (counted at ``max_cost``); it is 1 before the
-    smallest atom.
+    smallest atom. A ``failure`` mass (runs that end in failure with no cost of their own,
+    :func:`~ssprisk.static.distribution.cost_distribution`'s ``fail_atoms``) has no cost to exceed:
+    it is not counted, so the curve starts at ``1 - failure``.
     """
     dists = _checked(distributions)
     with figure_style():
@@ -92,10 +94,12 @@ def plot_exceedance(distributions: Mapping, *, unit: str = "cost units", ax=None
             _, ax = plt.subplots(figsize=(4.0, 3.0), layout="constrained")
         top = max(float(d.support[-1]) if d.support.size else 0.0 for d in dists.values())
         for i, (name, d) in enumerate(dists.items()):
-            # P(C > c) just after each atom: the mass above it (atoms in increasing order) plus the tail
-            above = np.clip(1.0 - np.cumsum(d.probs), 0.0, 1.0) + d.tail
-            x = np.concatenate([[0.0], d.support, [max(top, float(d.support[-1])) * 1.05]])
-            y = np.concatenate([[1.0], above, [above[-1]]])
+            # P(C > c) just after each atom: the atoms strictly above it (in increasing order) plus the tail
+            above = np.clip(np.cumsum(d.probs[::-1])[::-1] - d.probs, 0.0, 1.0) + d.tail
+            start = float(d.probs.sum()) + d.tail  # P(C > c) before the first atom: every run with a cost
+            end = above[-1] if above.size else d.tail
+            x = np.concatenate([[0.0], d.support, [max(top, 1.0) * 1.05]])
+            y = np.concatenate([[start], above, [end]])
             keep = y >= min_prob
             style = series(i)
             ax.step(x[keep], y[keep], where="post", color=style["color"], linestyle=style["linestyle"], label=name)
@@ -175,7 +179,7 @@ def plot_cost_distributions(
             ax = axes[i]
             _draw_stems(ax, d, i, min_prob, cvar)
             ax.set_xlim(-0.03 * hi, hi * 1.08)
-            ax.set_title(name if name not in failure else f"{name}\nP(failure) = {100 * failure[name]:.1f}%")
+            ax.set_title(name if name not in failure else f"{name}\nP(failure) = {100 * failure[name]:.2g}%")
             ax.set_xlabel(f"total cost [{unit}]")
             ax.set_yscale("log")
             ax.set_ylim(min_prob, 1.5)  # the same axes on every panel: heights compare

@@ -109,7 +109,8 @@ def bracket_trace(ssp: SSP, solution: StaticSolution, *, tols=(1e-3, 1e-4), leve
     at = {n: (lo, up)}
     k5, lo5, up5 = replay(0.0, 5)
     at[k5] = (lo5, up5)
-    widths = np.geomspace((up5 - lo5) / abs(up5), max((up - lo) / abs(up), 1e-300), levels)
+    first = (up5 - lo5) / abs(up5)  # inf or NaN while no finite upper end is known after five solves
+    widths = np.geomspace(first, max((up - lo) / abs(up), 1e-300), levels) if np.isfinite(first) else ()
     for tol in (*widths, *tols):
         k, lo_k, up_k = replay(float(tol), n)
         at[k] = (lo_k, up_k)

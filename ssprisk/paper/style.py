@@ -91,7 +91,8 @@ def series(i: int) -> dict:
     ``Axes.plot``: ``ax.plot(x, y, **series(i), label=...)``.
 
     Colours cycle through :data:`SERIES_COLORS` (7), markers and line styles through their 8: the
-    first 56 series differ in colour, and the first 8 in marker and line style too."""
+    first 7 series differ in colour, the first 8 in marker and line style, and the first 56 in
+    the (colour, marker) pair."""
     k = i % len(MARKERS)
     return {"color": SERIES_COLORS[i % len(SERIES_COLORS)], "marker": MARKERS[k], "linestyle": LINESTYLES[k]}
 

@@ -20,6 +20,7 @@ from ssprisk.operators.linalg import AbsorbingSolver, restricted_system
 from ssprisk.risk import Expectation
 from ssprisk.rover.grid import RoverGrid
 from ssprisk.rover.gridworld import step_targets
+from ssprisk.solvers.certification import evaluate_policy
 from ssprisk.static.distribution import cost_distribution, policy_grid
 
 __all__ = [
@@ -203,13 +204,17 @@ def worst_case_chain(grid: RoverGrid, risk, solution) -> WorstCaseChain:
     grid : RoverGrid
     risk : RiskMeasure
     solution : Solution
-        ``solve(grid.ssp, risk)``; its values at the start must be finite.
+        ``solve(grid.ssp, risk)``, or a solution of another measure: then its policy is evaluated
+        under ``risk`` first (the worst case of a policy is that of its own nested value under
+        ``risk``); its values at the start must be finite.
 
     Returns
     -------
     WorstCaseChain
     """
     ssp = grid.ssp
+    if not isinstance(risk, Expectation) and solution.risk != risk:  # E's worst case is p, whatever J
+        solution = evaluate_policy(ssp, risk, solution.policy)
     J = np.asarray(solution.J, dtype=float)
     if not np.isfinite(J[ssp.start]):
         raise ValueError("the value at the start is infinite: the worst-case chain never reaches the goal")
