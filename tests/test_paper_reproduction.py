@@ -135,7 +135,7 @@ def test_brute_force_and_iteration_tables():
     tiny = random_ssp(5, 2, 3, seed=1)
     risks = [ssprisk.Expectation(), ssprisk.CVaR(0.3)]
     t = brute_force_table(tiny, risks)
-    assert t["policies with finite value"].tolist() == [16, 16] and t["max |best - J*|"].all()
+    assert t["policies with finite value"].tolist() == [16, 16] and t["best = J* (atol)"].all()
     assert t.loc["CVaR_0.3", "J*(s0)"] == round(ssprisk.solve(tiny, risks[1]).value_at(), 6)
     it = iteration_counts(paper_grid(4, 5).ssp, risks)
     assert (it.pi <= it.vi).all() and (it.newton <= it.vi).all()
@@ -156,7 +156,7 @@ def test_dcp_tables():
 
     ssp = random_ssp(8, 2, 3, seed=0)
     t = dcp_comparison(ssp, [ssprisk.Expectation(), ssprisk.CVaR(0.3)])
-    assert t["max rel. diff"].all() and (t.status == "optimal").all()
+    assert t["DCP = PI (rtol)"].all() and (t.status == "optimal").all()
     lit = paper_dcp_table(one_state_example(), [ssprisk.CVaR(0.7)])
     assert lit.loc["CVaR_0.7", "paper DCP"] >= lit.loc["CVaR_0.7", "J*(s0)"]  # a relaxation
     times = dcp_timings(ssp, [ssprisk.CVaR(0.3)])

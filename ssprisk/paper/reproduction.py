@@ -368,7 +368,7 @@ def brute_force_table(ssp: SSP, risks, *, atol: float = 1e-9) -> pd.DataFrame:
     Returns
     -------
     pandas.DataFrame
-        One row per measure: ``policies with finite value``, ``max |best - J*|`` (whether the
+        One row per measure: ``policies with finite value``, ``best = J* (atol)`` (whether the
         best enumerated policy matches :math:`J^*` within ``atol`` everywhere) and ``J*(s0)``.
     """
     rows = {}
@@ -377,7 +377,7 @@ def brute_force_table(ssp: SSP, risks, *, atol: float = 1e-9) -> pd.DataFrame:
         best, n_finite = bf.J, bf.info["n_finite"]
         J_star = solve(ssp, r).J
         rows[r.name] = {"policies with finite value": n_finite,
-                        "max |best - J*|": float(np.max(np.abs(best - J_star))) < atol,
+                        "best = J* (atol)": float(np.max(np.abs(best - J_star))) < atol,
                         "J*(s0)": round(float(J_star[ssp.start]), 6)}  # fmt: skip
     return pd.DataFrame(rows).T
 
@@ -425,7 +425,7 @@ def dcp_comparison(ssp: SSP, risks, *, rtol: float = 1e-5) -> pd.DataFrame:
         ref = solve(ssp, r, method="pi")
         sol = solve_dcp(ssp, r)
         rows[r.name] = {"J*(s0) PI": round(ref.value_at(), 6), "J*(s0) DCP": round(sol.value_at(), 6),
-                        "max rel. diff": float(np.max(np.abs(sol.J - ref.J)) / ref.J.max()) < rtol,
+                        "DCP = PI (rtol)": float(np.max(np.abs(sol.J - ref.J)) / ref.J.max()) < rtol,
                         "status": sol.status, "CCP iterations": sol.n_iter}  # fmt: skip
     return pd.DataFrame(rows).T
 
