@@ -10,6 +10,7 @@ import fcntl
 import io
 import os
 import signal
+import sys
 from pathlib import Path
 from typing import NamedTuple
 
@@ -104,3 +105,13 @@ def quick_run(tmp_path_factory) -> QuickRun:
                 assert main([*QUICK, "--out", str(out)]) == 0
             done.write_text(buf.getvalue(), encoding="utf-8")
     return QuickRun(out, done.read_text(encoding="utf-8"))
+
+
+@pytest.fixture
+def close_figures():
+    """Close every pyplot figure a test leaves open (the figure tests' modules use it; matplotlib
+    itself is not imported here: most tests never load it)."""
+    yield
+    plt = sys.modules.get("matplotlib.pyplot")
+    if plt is not None:
+        plt.close("all")

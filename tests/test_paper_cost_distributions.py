@@ -5,7 +5,6 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 from matplotlib.text import Text
@@ -15,11 +14,7 @@ from ssprisk.paper.cost_distributions import as_distribution, plot_cost_distribu
 from ssprisk.paper.style import MIN_FONT
 from ssprisk.static.distribution import CostDistribution
 
-
-@pytest.fixture(autouse=True)
-def close_all():
-    yield
-    plt.close("all")
+pytestmark = pytest.mark.usefixtures("close_figures")  # tests/conftest.py
 
 
 @pytest.fixture(scope="module")

@@ -28,10 +28,7 @@ RISK_NAMES = [r.name for r in PAPER_RISKS]
 GRIDS = ("4x5", "10x10", "10x20")
 
 
-@pytest.fixture(autouse=True)
-def close_all():
-    yield
-    plt.close("all")
+pytestmark = pytest.mark.usefixtures("close_figures")  # tests/conftest.py
 
 
 # ----------------------------------------------------------------------------- synthetic inputs

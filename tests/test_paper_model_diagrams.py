@@ -8,7 +8,6 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 
@@ -23,11 +22,7 @@ from ssprisk.static.entropic import ERMResult
 from ssprisk.static.evar import evar_search
 from ssprisk.status import ILL_POSED, OPTIMAL
 
-
-@pytest.fixture(autouse=True)
-def close_all():
-    yield
-    plt.close("all")
+pytestmark = pytest.mark.usefixtures("close_figures")  # tests/conftest.py
 
 
 def _kernel_row(opts):
