@@ -160,3 +160,20 @@ def test_a_fixed_policys_row_holds_exactly_when_its_value_is_within_the_bound(bo
     (con,) = parse_constraints(ssp, {"P(failure)": bound}, None)
     _, _, (row,), _ = certify_policy(ssp, dash, expected_cost(ssp), [con], 1e-8)
     assert row.value == pytest.approx(0.2, abs=1e-15) and row.holds is holds
+
+
+def test_auto_falls_back_to_the_lagrangian_from_its_own_start_when_highs_fails(monkeypatch):
+    import ssprisk.constrained.methods as methods
+    from ssprisk.errors import SolverError
+
+    ssp = SSP.from_transitions(DOCK, start="home", goal="dock", failure="crash")
+    lagrangian = solve_constrained(ssp, "e", {"P(failure)": 0.05}, method="lagrangian")
+
+    def broken(*args, **kwargs):
+        raise SolverError("HiGHS failed (simulated)")
+
+    monkeypatch.setattr(methods, "solve_lp", broken)
+    auto = solve_constrained(ssp, "e", {"P(failure)": 0.05})
+    assert auto.status == "optimal" and auto.method == "lagrangian"
+    assert auto.value == pytest.approx(lagrangian.value, rel=1e-12)  # 1/4 dash, 3/4 crawl: 3.25
+    assert auto.stats.solves == lagrangian.stats.solves  # the solve at multiplier 0 is done once and counted

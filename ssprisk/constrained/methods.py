@@ -38,16 +38,15 @@ def solve_linear(ssp: SSP, f: Functional, cons: list, s: ConstrainedSettings) ->
         return Candidate(pi, (), point.lower, "unconstrained", solves=ws.solves)
     small = int(ssp.available.sum()) <= LP_MAX_PAIRS
     method = s.method if s.method != "auto" else ("lagrangian" if len(cons) == 1 and not small else "lp")
-    cand, lp_error = None, None
+    cand, lp_error, ws, p0 = None, None, None, None
     if method == "lp" and s.method == "auto" and len(cons) == 1:  # a small model: the LP, else the Lagrangian
         ws = WeightedSolver(ssp, f, cons[0].functional, s.tol)
         p0 = ws.at(0.0)
         if meets_bound(ws, ws.vertex(p0).G, cons[0].bound):  # inactive: the risk-neutral optimum, as the Lagrangian
-            return Candidate(_one_hot(ssp, p0.policy), (0.0,), p0.lower, "unconstrained", solves=ws.solves,
-                             evaluations=ws.evaluations, vertices=1)  # fmt: skip
+            return _unconstrained(ws, p0.policy, p0.lower, vertices=1)
         try:
             cand = solve_lp(ssp, f, cons, s.tol)
-        except SolverError as exc:  # HiGHS failed: the Lagrangian, and the LP is not tried again
+        except SolverError as exc:  # HiGHS failed: the Lagrangian from the same start; the LP is not tried again
             lp_error, method = exc, "lagrangian"
         else:
             cand.solves += ws.solves
@@ -56,7 +55,7 @@ def solve_linear(ssp: SSP, f: Functional, cons: list, s: ConstrainedSettings) ->
     if method == "lagrangian":
         if len(cons) != 1:
             raise ValueError(f"method='lagrangian' takes one linear constraint, got {len(cons)}; use method='lp'")
-        cand = _lagrangian(ssp, f, cons[0], s)
+        cand = _lagrangian(ssp, f, cons[0], s, ws=ws, start=p0)
         if cand is not None and cand.policy is None and s.method == "auto":
             (_, lower), con = cand.least[0], cons[0]
             if not lower > con.bound:  # infeasibility not proved: the LP decides
@@ -68,16 +67,18 @@ def solve_linear(ssp: SSP, f: Functional, cons: list, s: ConstrainedSettings) ->
     return cand
 
 
-def _lagrangian(ssp: SSP, f: Functional, con: Constraint, s: ConstrainedSettings) -> Candidate | None:
-    ws = WeightedSolver(ssp, f, con.functional, s.tol)
-    search = dual_search(ws, con.bound)
+def _lagrangian(ssp: SSP, f: Functional, con: Constraint, s: ConstrainedSettings, *, ws=None,
+                start=None) -> Candidate | None:  # fmt: skip
+    """The Lagrangian's candidate (``ws`` and ``start``: the solver and its solve at multiplier 0, when
+    already done)."""
+    ws = WeightedSolver(ssp, f, con.functional, s.tol) if ws is None else ws
+    search = dual_search(ws, con.bound, start)
     common = {"solves": ws.solves, "vertices": len(search.vertices)}
     if search.infeasible:
         return Candidate(None, (np.inf,), np.inf, "lagrangian", least=[(search.g_min, search.g_min_lower)],
                          evaluations=ws.evaluations, **common)  # fmt: skip
     if search.right is None:  # inactive: the risk-neutral optimum
-        pi = _one_hot(ssp, search.left.policy)
-        return Candidate(pi, (0.0,), search.point.lower, "unconstrained", evaluations=ws.evaluations, **common)
+        return _unconstrained(ws, search.left.policy, search.point.lower, vertices=len(search.vertices))
     mixed = mix_at_breakpoint(ws, search, con.bound)
     if mixed is None:
         return None
@@ -85,6 +86,12 @@ def _lagrangian(ssp: SSP, f: Functional, con: Constraint, s: ConstrainedSettings
     dual = search.point.lower - search.lam * con.bound
     return Candidate(pi, (search.lam,), dual, "lagrangian", evaluations=ws.evaluations, solves=ws.solves,
                      vertices=len(search.vertices))  # fmt: skip
+
+
+def _unconstrained(ws: WeightedSolver, policy: np.ndarray, lower: float, *, vertices: int) -> Candidate:
+    """The risk-neutral optimum as the answer of an inactive constraint (multiplier 0), with the work done."""
+    return Candidate(_one_hot(ws.ssp, policy), (0.0,), lower, "unconstrained", solves=ws.solves,
+                     evaluations=ws.evaluations, vertices=vertices)  # fmt: skip
 
 
 def _one_hot(ssp: SSP, policy: np.ndarray) -> np.ndarray:
