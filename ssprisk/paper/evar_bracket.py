@@ -157,10 +157,8 @@ def fig_evar_bracket(trace: pd.DataFrame, *, tols=(1e-3, 1e-4), title: str | Non
     finite = np.isfinite(trace.g_upper.to_numpy())
     done = trace.dropna(subset=["upper"])
     lo, up = float(done.lower.iloc[-1]), float(done.upper.iloc[-1])
-    # the figure is made outside the style's context: the first figure loads the backend, and a notebook's
-    # inline backend switches interactive mode on as it loads, which the context would undo when it ends
-    fig = plt.figure(figsize=(12.0, 3.7))
     with style.figure_style():
+        fig = plt.figure(figsize=(12.0, 3.7))
         ax, bx, cx = fig.subplots(1, 3)
         f, inf = trace[finite], trace[~finite]
         top = 2.0 * up

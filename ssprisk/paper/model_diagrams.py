@@ -199,10 +199,8 @@ def fig_model_diagrams(variants: dict | None = None, *, ncols: int = 3):
     variants = MODEL_VARIANTS if variants is None else variants
     n = len(variants)
     nrows = -(-n // ncols)
-    # the figure is made outside the style's context: the first figure loads the backend, and a notebook's
-    # inline backend switches interactive mode on as it loads, which the context would undo when it ends
-    fig = plt.figure(figsize=(2.45 * ncols, 2.75 * nrows))
     with style.figure_style():
+        fig = plt.figure(figsize=(2.45 * ncols, 2.75 * nrows))
         axes = fig.subplots(nrows, ncols, squeeze=False)
         for ax, (name, opts) in zip(axes.flat, variants.items(), strict=False):
             _panel(ax, name, cell_transitions(opts))
