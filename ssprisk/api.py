@@ -12,9 +12,10 @@ from typing import NamedTuple
 
 from ssprisk.dcp import solve_dcp
 from ssprisk.model.mdp import SSP
-from ssprisk.risk import RiskMeasure, parse_risk
+from ssprisk.risk import Expectation, RiskMeasure, parse_risk
 from ssprisk.solvers.collapse import solve_collapsed
 from ssprisk.solvers.methods import newton, policy_iteration, value_iteration
+from ssprisk.solvers.topological import applies, check_expectation, pipeline, topological, with_first
 from ssprisk.solvers.settings import BaseSettings, DCPSettings, NewtonSettings, PISettings, VISettings
 from ssprisk.solvers.solution import Solution
 
@@ -31,6 +32,8 @@ class Method(NamedTuple):
 
 #: The methods of :func:`solve`, by name.
 METHODS: dict[str, Method] = {
+    "auto": Method(newton, NewtonSettings, "topological for the expectation, newton otherwise (default)"),
+    "topological": Method(topological, NewtonSettings, "the expectation in topological order, compiled (then newton)"),
     "newton": Method(newton, NewtonSettings, "safeguarded semismooth Newton (default; exact, fastest)"),
     "pi": Method(policy_iteration, PISettings, "policy iteration with exact evaluation (exact, monotone)"),
     "vi": Method(value_iteration, VISettings, "value iteration, Jacobi or Gauss-Seidel"),
@@ -38,7 +41,7 @@ METHODS: dict[str, Method] = {
 }
 
 
-def solve(ssp: SSP, risk: RiskMeasure | str, *, method: str = "newton", **options) -> Solution:
+def solve(ssp: SSP, risk: RiskMeasure | str, *, method: str = "auto", **options) -> Solution:
     """Solve the risk-averse SSP :math:`J^* = \\mathfrak D J^*` with the chosen method.
 
     **Semantics.** :math:`J^*(s)` is the minimum, over the robustly proper policies (those that
@@ -60,10 +63,14 @@ def solve(ssp: SSP, risk: RiskMeasure | str, *, method: str = "newton", **option
     ssp : SSP
     risk : RiskMeasure or str
         A measure, or a spec such as ``"cvar:0.3"`` (see :func:`ssprisk.parse_risk`).
-    method : {"newton", "pi", "vi", "dcp"}
-        Safeguarded semismooth Newton (default: exact, and the fastest; see
-        benchmarks/RESULTS.md), policy iteration (exact, monotone), value iteration, or the
-        difference-convex program of the paper's Proposition 3 (see :data:`METHODS`).
+    method : {"auto", "topological", "newton", "pi", "vi", "dcp"}
+        ``"auto"`` (default): ``"topological"`` for the expectation, ``"newton"`` for every
+        other measure. ``"topological"``: the compiled risk-neutral pipeline of
+        :mod:`ssprisk.solvers.topological` (the components of the model in topological order;
+        where it declines, Newton answers and ``Solution.stats.methods`` begins with
+        ``"topological"``). Safeguarded semismooth Newton (exact, the fastest for nested risk;
+        see benchmarks/RESULTS.md), policy iteration (exact, monotone), value iteration, or
+        the difference-convex program of the paper's Proposition 3 (see :data:`METHODS`).
     **options
         The chosen method's settings (the fields of its class in :mod:`ssprisk.solvers.settings`),
         or ``settings=`` an instance of it.
@@ -102,9 +109,18 @@ def solve(ssp: SSP, risk: RiskMeasure | str, *, method: str = "newton", **option
         s = m.settings.build(settings, **options)
     except TypeError as exc:
         raise TypeError(f"solve(method={method!r}): {exc}") from None
-    collapsed = solve_collapsed(ssp, risk, m.solver, s)  # zero-cost end components first
-    if isinstance(collapsed, Solution):
-        return collapsed
-    if collapsed is not None and getattr(s, "certificate", False) is None and s.check_wellposed:
-        s = dataclasses.replace(s, certificate=collapsed)  # computed already: not twice
-    return m.solver(ssp, risk, settings=s)
+    solver, ran = m.solver, False
+    if method == "topological" or (method == "auto" and isinstance(risk, Expectation)):
+        check_expectation(risk, "solve(method='topological')")
+        if applies(s):
+            sol = pipeline(ssp, risk, s)
+            if sol is not None:
+                return sol
+            ran = True
+        solver = newton  # with zero-cost end components collapsed first, as below
+    collapsed = solve_collapsed(ssp, risk, solver, s)  # zero-cost end components first
+    if not isinstance(collapsed, Solution):
+        if collapsed is not None and getattr(s, "certificate", False) is None and s.check_wellposed:
+            s = dataclasses.replace(s, certificate=collapsed)  # computed already: not twice
+        collapsed = solver(ssp, risk, settings=s)
+    return with_first(collapsed, "topological") if ran else collapsed
