@@ -51,7 +51,6 @@ from ssprisk.risk import ERM, CVaR, EVaR, Expectation, MeanSemideviation, RiskMe
 from ssprisk.solvers.bounds import robust_certificate
 from ssprisk.solvers.certification import evaluate_policy
 from ssprisk.solvers.methods import brute_force, newton, policy_iteration, value_iteration
-from ssprisk.solvers.topological import topological
 from ssprisk.solvers.solution import Solution
 from ssprisk.static import StaticPolicy, StaticSolution, evaluate_static, solve_static
 from ssprisk.wellposed.certificate import RobustCertificate
@@ -74,7 +73,6 @@ __all__ = [
     "value_iteration",
     "policy_iteration",
     "newton",
-    "topological",
     "brute_force",
     "evaluate_policy",
     "solve_dcp",

@@ -15,9 +15,9 @@ from ssprisk.model.mdp import SSP
 from ssprisk.risk import Expectation, RiskMeasure, parse_risk
 from ssprisk.solvers.collapse import solve_collapsed
 from ssprisk.solvers.methods import newton, policy_iteration, value_iteration
-from ssprisk.solvers.topological import applies, check_expectation, pipeline, topological, with_first
 from ssprisk.solvers.settings import BaseSettings, DCPSettings, NewtonSettings, PISettings, VISettings
 from ssprisk.solvers.solution import Solution
+from ssprisk.solvers.topological import applies, check_expectation, pipeline, topological, with_first
 
 __all__ = ["Method", "METHODS", "solve"]
 

@@ -19,6 +19,7 @@ from ssprisk import Expectation, solve, status
 from ssprisk.model.examples import random_ssp
 from ssprisk.rover.grid import RoverGrid
 from ssprisk.solvers import topological as topo
+from ssprisk.solvers.topological import topological
 from tests.conftest import varied_widths
 
 
@@ -97,7 +98,7 @@ def test_brute_force_on_a_tiny_cyclic_model():
 def test_closed_form_of_a_self_loop():
     """J = c / (1 - p) for a state that stays with probability p."""
     ssp = _dense([[[0.8, 0.2]], [[0.0, 1.0]]], [[1.5], [0.0]])
-    sol = ssprisk.topological(ssp)
+    sol = topological(ssp)
     assert sol.value_at(0) == pytest.approx(1.5 / 0.2, rel=1e-15)
     assert sol.stats.error_bound <= 1e-14
 
@@ -106,7 +107,7 @@ def test_two_cycle_closed_form():
     """0 <-> 1 each with probability q, else the goal: J0 = J1 = c / (1 - q)."""
     q, c = 0.6, 2.0
     P = [[[0, q, 1 - q]], [[q, 0, 1 - q]], [[0, 0, 1]]]
-    sol = ssprisk.topological(_dense(P, [[c], [c], [0]]))
+    sol = topological(_dense(P, [[c], [c], [0]]))
     np.testing.assert_allclose(sol.J[:2], c / (1 - q), rtol=1e-14)
 
 
@@ -148,14 +149,14 @@ def test_row_arrays_list_every_available_pair():
 
 
 def test_components_are_strongly_connected_and_in_dependency_order():
-    from ssprisk.kernels.topological import _components
+    from ssprisk.kernels.topological import components
 
     for seed in range(5):
         ssp = _random_cyclic(seed, S=30, A=2)
         rows = ssp.row_arrays
         inside = ~ssp.is_goal
         allowed = inside[rows.state].copy()
-        ptr, states = _components(rows.state_ptr, rows.atom_ptr, rows.succ, allowed, inside)
+        ptr, states = components(rows.state_ptr, rows.atom_ptr, rows.succ, allowed, inside)
         comp = np.full(ssp.n_states, -1)
         for c in range(ptr.size - 1):
             comp[states[ptr[c] : ptr[c + 1]]] = c
@@ -198,7 +199,8 @@ def test_zero_cost_cycle_is_collapsed_by_newton_path():
 
 def test_budget_exhausted_hands_over_to_newton(monkeypatch):
     ssp = RoverGrid(30, 30, seed=3).ssp
-    monkeypatch.setattr(topo, "MAX_WORK", 1.0)
+    monkeypatch.setattr(topo, "COMPONENT_SWEEPS", 1)
+    monkeypatch.setattr(topo, "EXACT_MAX_ITER", 0)
     sol = solve(ssp, "E")
     assert sol.stats.methods == ("topological", "newton")
     ref = solve(ssp, "E", method="newton")
@@ -219,7 +221,7 @@ def test_auto_uses_newton_for_nested_risk_and_topological_rejects_it():
     with pytest.raises(ValueError, match="expectation only"):
         solve(ssp, "cvar:0.5", method="topological")
     with pytest.raises(ValueError, match="expectation only"):
-        ssprisk.topological(ssp, "cvar:0.5")
+        topological(ssp, "cvar:0.5")
 
 
 def test_certificate_of_the_pipeline_matches_the_general_one():
@@ -238,3 +240,24 @@ def test_tol_the_bound_cannot_meet_hands_over():
     ssp = random_ssp(20, 2, 3, seed=2)
     sol = solve(ssp, "E", tol=1e-300, on_failure="return")
     assert sol.stats.methods[0] == "topological" and len(sol.stats.methods) > 1
+
+
+def test_slowly_mixing_component_is_solved_exactly(monkeypatch):
+    """With one sweep allowed, every large component goes to policy iteration with sparse LU,
+    and the loop resumes after it: the same values as Newton, certified."""
+    monkeypatch.setattr(topo, "COMPONENT_SWEEPS", 1)
+    monkeypatch.setattr(topo, "DENSE_STATES", 1)
+    ssp = _random_cyclic(5, S=40, A=3, free=0.2)
+    sol = _check_against_newton(ssp)
+    assert sol.stats.linear.solves >= 2 and "sparse LU" in sol.message
+
+
+def test_grid_like_components_go_to_newton(monkeypatch):
+    """A grid world's component from AMG_MIN_UNKNOWNS states on is left to Newton (lowered here)."""
+    monkeypatch.setattr(topo, "AMG_MIN_UNKNOWNS", 100)
+    ssp = RoverGrid(12, 12, seed=2).ssp
+    sol = solve(ssp, "E")
+    assert sol.stats.methods == ("topological", "newton")
+    monkeypatch.setattr(topo, "MAX_STATES", 50)
+    monkeypatch.setattr(topo, "AMG_MIN_UNKNOWNS", 10**9)
+    assert solve(ssp, "E").stats.methods == ("topological", "newton")

@@ -1,7 +1,8 @@
 r"""The compiled risk-neutral pipeline: qualitative analysis, SCCs, and each SCC solved in order.
 
-One call of :func:`solve_expectation` takes a model as flat arrays and returns its certified
-minimal expected total cost, the way Storm's topological solver works:
+Four kernels take a model as flat arrays to its minimal expected total cost and the numbers
+that certify it, the way Storm's topological solver works (:func:`prepare` does steps 1-3,
+:func:`solve_components` step 4, :func:`residuals` step 5):
 
 1. **Almost-sure reachability** (:math:`\mathrm{Prob1E}`): the greatest fixed point
    :math:`F = \nu Y.\, \mu X.\, G \cup \{s : \exists a,\ \mathrm{succ}(s, a) \subseteq Y,\
@@ -20,14 +21,16 @@ minimal expected total cost, the way Storm's topological solver works:
 4. **Each component**: a single state :math:`s` without an allowed self-loop of probability 1
    in closed form, :math:`J(s) = \min_a \big(c(s,a) + \sum_{t \ne s} p(t \mid s,a) J(t)\big) /
    (1 - p(s \mid s, a))`; a small one exactly, by policy iteration with dense LU evaluations
-   from the proper policy of step 1; a larger one by Gauss-Seidel value iteration from :math:`J = 0`
-   (below :math:`J^*`, so the iterates increase to it) in the order the last search found its
-   states (closest to the goal first), until a sweep changes no value by more than
-   ``stop_abs`` or round-off (:math:`8 \epsilon \max J`), within a budget of work for all the
-   components together and up to a size (slowly mixing and very large components are left to
-   exact methods). From :math:`J = 0` the first sweeps raise the far values by about a step's
-   cost each, like a wave, and then the iteration settles within a few sweeps, so the rate of
-   the first sweeps does not predict the number needed: the budget is what bounds the work.
+   from the proper policy of step 1; a larger one by Gauss-Seidel value iteration in the order
+   the last search found its states (closest to the goal first), from the lower bound
+   :math:`J(s) = c_\min \cdot \mathrm{layer}(s)` (a run takes at least as many steps as the
+   distance to the goal), until a sweep changes no value by more than ``stop_abs`` or
+   round-off (:math:`8 \epsilon \max J`), within a budget of sweeps. A component that does not
+   settle within it (a slowly mixing chain) is handed back with its greedy rows for an exact
+   solve (:mod:`ssprisk.solvers.topological`: policy iteration with sparse LU), and the
+   iteration resumes after it. From below, the first sweeps raise the far values by about a
+   step's cost each, like a wave, and then the iteration settles within a few sweeps, so the
+   rate of the first sweeps does not predict the number needed: the budget bounds the work.
 5. **The certificate's residuals** at the result :math:`\hat J` and its greedy policy
    :math:`\mu`: :math:`\rho = \max_s (\hat J - T\hat J)_+` and :math:`e = \max_s (T_\mu
    \hat J - \hat J)_+`, each enlarged by the round-off of one operator evaluation (:math:`K
@@ -48,11 +51,13 @@ from __future__ import annotations
 import numpy as np
 
 from ._jit import kernel
+from .components import dense_policy_iteration, gather, q_value, single
+from .components import sweep as gauss_seidel
 
-__all__ = ["solve_expectation", "OK", "FREE_CYCLE", "NOT_CONVERGED", "IMPROPER"]
+__all__ = ["prepare", "start_values", "solve_components", "residuals", "components", "OK", "NOT_CONVERGED", "IMPROPER"]
 
-#: The result codes of :func:`solve_expectation`.
-OK, FREE_CYCLE, NOT_CONVERGED, IMPROPER = 0, 1, 2, 3
+#: The result codes of :func:`solve_components`.
+OK, NOT_CONVERGED, IMPROPER = 0, 1, 2
 
 _EPS = np.finfo(np.float64).eps
 
@@ -171,7 +176,18 @@ def _free_runs(row_state, row_ptr, succ, rev_ptr, rev_row, free, S):
 
 
 @kernel()
-def _components(state_ptr, row_ptr, succ, allowed, inside):
+def _open(v, depth, counter, sp, state_ptr, call_s, call_r, call_k, index, low, stack, on_stack):
+    """Tarjan's visit of ``v``: number it, push it, and start its rows at call depth ``depth``."""
+    call_s[depth] = v
+    call_r[depth] = state_ptr[v]
+    call_k[depth] = -1
+    index[v] = low[v] = counter
+    stack[sp] = v
+    on_stack[v] = True
+
+
+@kernel()
+def components(state_ptr, row_ptr, succ, allowed, inside):
     """Tarjan's SCCs of the allowed graph on ``inside``: (comp_ptr, comp_states), sinks first."""
     S = inside.size
     index = np.full(S, -1, np.int64)
@@ -192,14 +208,9 @@ def _components(state_ptr, row_ptr, succ, allowed, inside):
         if not inside[root] or index[root] >= 0:
             continue
         depth = 0
-        call_s[0] = root
-        call_r[0] = state_ptr[root]
-        call_k[0] = -1
-        index[root] = low[root] = counter
+        _open(root, 0, counter, sp, state_ptr, call_s, call_r, call_k, index, low, stack, on_stack)
         counter += 1
-        stack[sp] = root
         sp += 1
-        on_stack[root] = True
         while depth >= 0:
             v = call_s[depth]
             descended = False
@@ -221,14 +232,9 @@ def _components(state_ptr, row_ptr, succ, allowed, inside):
                         call_r[depth] = r
                         call_k[depth] = k
                         depth += 1
-                        call_s[depth] = w
-                        call_r[depth] = state_ptr[w]
-                        call_k[depth] = -1
-                        index[w] = low[w] = counter
+                        _open(w, depth, counter, sp, state_ptr, call_s, call_r, call_k, index, low, stack, on_stack)
                         counter += 1
-                        stack[sp] = w
                         sp += 1
-                        on_stack[w] = True
                         descended = True
                         break
                     elif on_stack[w] and index[w] < low[v]:
@@ -259,359 +265,251 @@ def _components(state_ptr, row_ptr, succ, allowed, inside):
 
 
 @kernel()
-def _q(r, J, row_ptr, succ, prob, row_cost):
-    acc = row_cost[r]
-    for k in range(row_ptr[r], row_ptr[r + 1]):
-        acc += prob[k] * J[succ[k]]
-    return acc
+def prepare(state_ptr, row_state, row_ptr, succ, row_cost, is_goal):
+    r"""Steps 1-3 of the module docstring.
 
-
-@kernel()
-def _gather(states, state_ptr, row_ptr, succ, prob, row_cost, allowed):
-    """The allowed rows of ``states``, copied in that order: (state_ptr, row, atom_ptr, succ, prob, cost)."""
-    n_rows = 0
-    n_atoms = 0
-    for s in states:
-        for r in range(state_ptr[s], state_ptr[s + 1]):
-            if allowed[r]:
-                n_rows += 1
-                n_atoms += row_ptr[r + 1] - row_ptr[r]
-    l_state = np.zeros(states.size + 1, np.int64)
-    l_row = np.empty(n_rows, np.int64)
-    l_ptr = np.zeros(n_rows + 1, np.int64)
-    l_succ = np.empty(n_atoms, np.int64)
-    l_prob = np.empty(n_atoms)
-    l_cost = np.empty(n_rows)
-    i = 0
-    k = 0
-    for j in range(states.size):
-        s = states[j]
-        for r in range(state_ptr[s], state_ptr[s + 1]):
-            if not allowed[r]:
-                continue
-            l_row[i] = r
-            l_cost[i] = row_cost[r]
-            for m in range(row_ptr[r], row_ptr[r + 1]):
-                l_succ[k] = succ[m]
-                l_prob[k] = prob[m]
-                k += 1
-            i += 1
-            l_ptr[i] = k
-        l_state[j + 1] = i
-    return l_state, l_row, l_ptr, l_succ, l_prob, l_cost
-
-
-@kernel()
-def _sweep(states, J, policy, l_state, l_row, l_ptr, l_succ, l_prob, l_cost, tie):
-    """One Gauss-Seidel sweep of the Bellman operator over ``states`` (rows of :func:`_gather`); the largest change."""
-    change = 0.0
-    for j in range(states.size):
-        s = states[j]
-        best = np.inf
-        arg = -1
-        for i in range(l_state[j], l_state[j + 1]):
-            q = l_cost[i]
-            for k in range(l_ptr[i], l_ptr[i + 1]):
-                q += l_prob[k] * J[l_succ[k]]
-            if q < best - tie * abs(best) or arg < 0:
-                best = q
-                arg = l_row[i]
-        d = abs(best - J[s])
-        if d > change:
-            change = d
-        J[s] = best
-        policy[s] = arg
-    return change
-
-
-@kernel()
-def _dense_policy_iteration(states, J, policy, enter, l_state, l_row, l_ptr, l_succ, l_prob, l_cost, tie, max_iter):
-    """Policy iteration on one component with exact dense evaluations, from the proper policy ``enter``.
-
-    Each evaluation solves :math:`(I - P_{CC}) J_C = c + P_{C,\text{out}} J_\text{out}` by LU; a state
-    switches to a row only when it is lower by more than ``tie`` times its value, so the
-    values decrease monotonically and the iteration stops at a stable policy (False after
-    ``max_iter`` improvements, or when an evaluation is singular).
+    Returns
+    -------
+    acyclic : bool
+        Whether the free rows form no cycle (else nothing after ``g`` is computed).
+    finite : bool array of shape (S,)
+        :math:`F`.
+    allowed : bool array of shape (R,)
+        The rows of :math:`F \setminus G` whose successors all lie in :math:`F`.
+    enter, rank, layer : int64 arrays of shape (S,)
+        The last search's proper policy (rows; -1 on the goal and outside :math:`F`), the order
+        in which it found the states, and their distance to the goal (-1 / 0 outside :math:`F`).
+    g : float64 array of shape (S,)
+        Longest free runs.
+    comp_ptr, comp_states : int64 arrays
+        The components, dependencies first (:func:`components`).
+    rev_ptr, rev_row : int64 arrays
+        The reversed atoms (for :func:`residuals`).
     """
-    n = states.size
-    where = {}
-    for j in range(n):
-        where[states[j]] = j
-    choice = np.empty(n, np.int64)  # the local row of each state
-    for j in range(n):
-        choice[j] = l_state[j]
-        for i in range(l_state[j], l_state[j + 1]):
-            if l_row[i] == enter[states[j]]:
-                choice[j] = i
-    A = np.empty((n, n))
-    b = np.empty(n)
-    for _ in range(max_iter):
-        A[:] = 0.0
-        for j in range(n):
-            i = choice[j]
-            A[j, j] = 1.0
-            b[j] = l_cost[i]
-            for k in range(l_ptr[i], l_ptr[i + 1]):
-                t = l_succ[k]
-                if t in where:
-                    A[j, where[t]] -= l_prob[k]
-                else:
-                    b[j] += l_prob[k] * J[t]
-        x = np.linalg.solve(A, b)
-        for j in range(n):
-            if not np.isfinite(x[j]):
-                return False
-            J[states[j]] = x[j]
-        stable = True
-        for j in range(n):
-            best = np.inf
-            arg = choice[j]
-            for i in range(l_state[j], l_state[j + 1]):
-                q = l_cost[i]
-                for k in range(l_ptr[i], l_ptr[i + 1]):
-                    q += l_prob[k] * J[l_succ[k]]
-                if i == choice[j]:
-                    current = q
-                if q < best:
-                    best = q
-                    arg = i
-            if best < current - tie * abs(current):
-                choice[j] = arg
-                stable = False
-        if stable:
-            for j in range(n):
-                policy[states[j]] = l_row[choice[j]]
-            return True
-    return False
+    S = is_goal.size
+    rev_ptr, rev_row = _reverse_atoms(S, row_ptr, succ)
+    finite, allowed, enter, rank, _, layer = _almost_sure(row_state, row_ptr, succ, rev_ptr, rev_row, is_goal)
+    unknown = finite & ~is_goal
+    free = np.zeros(allowed.size, np.bool_)
+    for r in range(allowed.size):
+        allowed[r] = allowed[r] and unknown[row_state[r]]
+        free[r] = allowed[r] and row_cost[r] <= 0.0
+    g, acyclic = _free_runs(row_state, row_ptr, succ, rev_ptr, rev_row, free, S)
+    comp_ptr = np.zeros(1, np.int64)
+    comp_states = np.zeros(0, np.int64)
+    if acyclic:
+        comp_ptr, comp_states = components(state_ptr, row_ptr, succ, allowed, unknown)
+    return acyclic, finite, allowed, enter, rank, layer, g, comp_ptr, comp_states, rev_ptr, rev_row
 
 
 @kernel()
-def _single(s, J, policy, state_ptr, row_ptr, succ, prob, row_cost, allowed, tie):
-    """The closed-form value of a one-state component (False: only self-loops of probability 1)."""
-    best = np.inf
-    arg = -1
-    for r in range(state_ptr[s], state_ptr[s + 1]):
-        if not allowed[r]:
-            continue
-        stay = 0.0
-        acc = row_cost[r]
-        for k in range(row_ptr[r], row_ptr[r + 1]):
-            t = succ[k]
-            if t == s:
-                stay += prob[k]
-            else:
-                acc += prob[k] * J[t]
-        if stay >= 1.0:
-            continue
-        q = acc / (1.0 - stay)
-        if q < best - tie * abs(best) or arg < 0:
-            best = q
-            arg = r
-    J[s] = best
-    policy[s] = arg
-    return arg >= 0
+def start_values(J, unknown, layer, allowed, row_cost):
+    """J = (smallest allowed cost) * layer on the unknown states: a run from s takes at least
+    layer(s) steps (0 when some allowed row is free); a lower bound to iterate from."""
+    c_low = np.inf
+    for r in range(allowed.size):
+        if allowed[r] and row_cost[r] < c_low:
+            c_low = row_cost[r]
+    for s in range(J.size):
+        if unknown[s]:
+            J[s] = c_low * layer[s]
 
 
 @kernel()
-def solve_expectation(state_ptr, row_state, row_ptr, succ, prob, row_cost, is_goal, stop_abs, max_work, max_states, dense_states, tie):
-    r"""The pipeline of the module docstring on one model.
+def solve_components(
+    c0,
+    comp_ptr,
+    comp_states,
+    rank,
+    enter,
+    J,
+    policy,
+    state_ptr,
+    row_ptr,
+    succ,
+    prob,
+    row_cost,
+    allowed,
+    options,
+    counts,
+):
+    r"""Step 4 of the module docstring, from component ``c0`` on, until one needs an exact solve.
 
-    Parameters
-    ----------
-    state_ptr : int64 array of shape (S + 1,)
-    row_state : int64 array of shape (R,)
-        The state of each row.
-    row_ptr : int64 array of shape (R + 1,)
-    succ : int64 array of shape (N,)
-    prob : float64 array of shape (N,)
-    row_cost : float64 array of shape (R,)
-        Expected step costs, :math:`\ge 0`.
-    is_goal : bool array of shape (S,)
-    stop_abs : float
-        A component's iteration stops when no sweep changes a value by more than this.
-    max_work : float
-        The Gauss-Seidel sweeps may visit this many times the model's atoms in all (then
-        ``NOT_CONVERGED``).
-    max_states : int
-        Components of more states are not iterated (``NOT_CONVERGED`` at once).
-    dense_states : int
-        Components of at most this many states are solved exactly, by policy iteration with
-        dense LU evaluations (slowly mixing small components cost no sweeps).
-    tie : float
-        A row replaces the best one so far only if its value is lower by more than ``tie``
-        times the best's magnitude (the lowest row among ties is kept).
+    ``options`` is ``[stop_abs, sweeps per component, dense_states, tie]``: a component's
+    iteration stops when no sweep changes a value by more than ``stop_abs`` (or round-off,
+    :math:`8 \epsilon \max J`), and gives up after ``sweeps`` sweeps; components of at
+    most ``dense_states`` states are solved by dense policy iteration. ``counts`` (float64, 4)
+    accumulates ``[sweeps, dense components, largest component, closed forms]``.
 
     Returns
     -------
     code : int
-        ``OK``, ``FREE_CYCLE`` (free rows form a cycle), ``NOT_CONVERGED`` or ``IMPROPER``
-        (the final greedy policy is not proper: round-off picked an improper row).
-    J : float64 array of shape (S,)
-        The values, ``inf`` outside :math:`F`, 0 on the goal.
-    policy : int64 array of shape (S,)
-        The greedy row of each state of :math:`F \setminus G` (-1 elsewhere).
-    finite, allowed : bool arrays of shapes (S,), (R,)
-    enter : int64 array of shape (S,)
-        The proper policy of the last search (rows; -1 on the goal and outside :math:`F`).
-    g : float64 array of shape (S,)
-        Longest free runs.
-    stats : float64 array
-        ``[rho, e, c_min, c_mu, c_pos, c_pos_mu, G, sweeps, components, largest, depth, slack, dense]``:
-        the residuals (round-off included), the smallest cost of an allowed row and of a
-        policy row, the smallest positive ones (``inf`` if none), the longest free run, the
-        sweeps run, the number of components, the largest one, the depth of the last search,
-        the round-off slack included in ``rho`` and ``e``, and the components solved densely.
+        ``OK`` (every component solved), ``NOT_CONVERGED`` (component ``c`` needs an exact
+        solve: its greedy rows are in ``policy``) or ``IMPROPER`` (a one-state component with only
+        self-loops of probability 1).
+    c : int
+        The component where it stopped (the number of components when ``OK``).
     """
-    S = is_goal.size
-    n_rows = row_ptr.size - 1
-    rev_ptr, rev_row = _reverse_atoms(S, row_ptr, succ)
-    finite, allowed, enter, rank, depth, layer = _almost_sure(row_state, row_ptr, succ, rev_ptr, rev_row, is_goal)
-    unknown = finite & ~is_goal
-    for r in range(n_rows):
-        if not unknown[row_state[r]]:
-            allowed[r] = False
-    J = np.full(S, np.inf)
-    policy = np.full(S, -1, np.int64)
-    stats = np.zeros(13)
-    for s in range(S):
-        if is_goal[s]:
-            J[s] = 0.0
-    free = np.zeros(n_rows, np.bool_)
-    for r in range(n_rows):
-        free[r] = allowed[r] and row_cost[r] <= 0.0
-    g, acyclic = _free_runs(row_state, row_ptr, succ, rev_ptr, rev_row, free, S)
-    if not acyclic:
-        return FREE_CYCLE, J, policy, finite, allowed, enter, g, stats
-    comp_ptr, comp_states = _components(state_ptr, row_ptr, succ, allowed, unknown)
+    stop_abs, max_sweeps, dense_states, tie = options[0], options[1], options[2], options[3]
     n_comp = comp_ptr.size - 1
-    sweeps = 0
-    largest = 0
-    work = max_work * succ.size  # atoms the sweeps may visit in all
-    dense = 0
-    # a run from s takes at least layer(s) steps, each costing at least the smallest cost: a
-    # lower bound to start from (0 when some allowed row is free)
-    c_low = np.inf
-    for r in range(n_rows):
-        if allowed[r] and row_cost[r] < c_low:
-            c_low = row_cost[r]
-    for s in range(S):
-        if unknown[s]:
-            J[s] = c_low * layer[s]
-    for c in range(n_comp):
+    for c in range(c0, n_comp):
         a, b = comp_ptr[c], comp_ptr[c + 1]
-        if b - a > largest:
-            largest = b - a
-        if b - a > max_states:
-            return NOT_CONVERGED, J, policy, finite, allowed, enter, g, stats
+        counts[2] = max(counts[2], b - a)
         if b - a == 1:
-            s = comp_states[a]
-            if not _single(s, J, policy, state_ptr, row_ptr, succ, prob, row_cost, allowed, tie):
-                return IMPROPER, J, policy, finite, allowed, enter, g, stats
+            if not single(comp_states[a], J, policy, state_ptr, row_ptr, succ, prob, row_cost, allowed, tie):
+                return IMPROPER, c
+            counts[3] += 1
             continue
         # closest to the goal first (the order of the last backward search), on a copy of the
         # component's allowed rows in that order: the sweeps then stream through memory
         states = comp_states[a:b].copy()
         states = states[np.argsort(rank[states])]
-        local = _gather(states, state_ptr, row_ptr, succ, prob, row_cost, allowed)
-        if b - a <= dense_states:
-            if _dense_policy_iteration(states, J, policy, enter, *local, tie, 100):
-                dense += 1
-                continue
+        local = gather(states, state_ptr, row_ptr, succ, prob, row_cost, allowed)
+        if b - a <= dense_states and dense_policy_iteration(states, J, policy, enter, *local, tie, 100):
+            counts[1] += 1
+            continue
         converged = False
-        size = local[3].size  # the atoms of one sweep
-        while work >= size:
-            change = _sweep(states, J, policy, *local, tie)
-            sweeps += 1
-            work -= size
+        before = np.inf  # the change ten sweeps ago
+        for it in range(1, int(max_sweeps) + 1):
+            change = gauss_seidel(states, J, policy, *local, tie)
+            counts[0] += 1
             top = 0.0
             for i in range(states.size):
-                if J[states[i]] > top:
-                    top = J[states[i]]
-            stop = max(stop_abs, 8.0 * _EPS * top)
-            if change <= stop:
+                top = max(top, J[states[i]])
+            if change <= max(stop_abs, 8.0 * _EPS * top):
                 converged = True
                 break
+            if it % 10 == 0:
+                if change >= 0.99 * before:
+                    break  # a wave that does not shrink: a slowly mixing chain, for the exact solve
+                before = change
         if not converged:
-            stats[7] = sweeps
-            return NOT_CONVERGED, J, policy, finite, allowed, enter, g, stats
-    # the certificate's residuals at the final values and their greedy policy
+            return NOT_CONVERGED, c
+    return OK, n_comp
+
+
+@kernel()
+def residuals(
+    J, policy, unknown, g, state_ptr, row_state, row_ptr, succ, prob, row_cost, allowed, rev_ptr, rev_row, tie
+):
+    r"""Step 5 of the module docstring: the greedy rows of ``J`` into ``policy``, and the certificate's numbers.
+
+    Returns
+    -------
+    proper : bool
+        Whether the greedy policy reaches the goal from every unknown state (a backward search
+        over its rows).
+    stats : float64 array
+        ``[rho, e, c_min, c_mu, c_pos, c_pos_mu, G, slack]``: the residuals with the round-off
+        slack :math:`K \epsilon \max \hat J` included, the smallest cost of an allowed row and
+        of a policy row, the smallest positive ones (``inf`` if none), the longest free run,
+        and the slack.
+    """
+    S = J.size
     width = 1
+    for r in range(row_ptr.size - 1):
+        width = max(width, row_ptr[r + 1] - row_ptr[r])
     top = 0.0
-    for r in range(n_rows):
-        if row_ptr[r + 1] - row_ptr[r] > width:
-            width = row_ptr[r + 1] - row_ptr[r]
     for s in range(S):
-        if unknown[s] and J[s] > top:
-            top = J[s]
-    slack = width * _EPS * top
-    rho = 0.0
-    e = 0.0
-    c_min = np.inf
-    c_mu = np.inf
-    c_pos = np.inf
-    c_pos_mu = np.inf
-    G = 0.0
+        if unknown[s]:
+            top = max(top, J[s])
+    stats = np.zeros(8)
+    stats[2:6] = np.inf
     for s in range(S):
         if not unknown[s]:
             continue
-        if g[s] > G:
-            G = g[s]
+        stats[6] = max(stats[6], g[s])
         best = np.inf
         arg = -1
         for r in range(state_ptr[s], state_ptr[s + 1]):
             if not allowed[r]:
                 continue
             c = row_cost[r]
-            if c < c_min:
-                c_min = c
-            if 0.0 < c < c_pos:
-                c_pos = c
-            q = _q(r, J, row_ptr, succ, prob, row_cost)
+            stats[2] = min(stats[2], c)
+            if c > 0.0:
+                stats[4] = min(stats[4], c)
+            q = q_value(r, J, row_ptr, succ, prob, row_cost)
             if q < best - tie * abs(best) or arg < 0:
-                best = q
-                arg = r
+                best, arg = q, r
         policy[s] = arg
-        if J[s] - best > rho:
-            rho = J[s] - best
-        if best - J[s] > e:
-            e = best - J[s]
-        c = row_cost[arg]
-        if c < c_mu:
-            c_mu = c
-        if 0.0 < c < c_pos_mu:
-            c_pos_mu = c
+        stats[0] = max(stats[0], J[s] - best)
+        stats[1] = max(stats[1], best - J[s])
+        stats[3] = min(stats[3], row_cost[arg])
+        if row_cost[arg] > 0.0:
+            stats[5] = min(stats[5], row_cost[arg])
+    stats[7] = width * _EPS * top
+    stats[0] += stats[7]
+    stats[1] += stats[7]
     # the greedy policy must be proper: a backward search from the goal over its rows
-    reached = is_goal.copy()
+    reached = ~unknown
     queue = np.empty(S, np.int64)
-    head = tail = 0
+    tail = 0
     for s in range(S):
-        if is_goal[s]:
+        if reached[s]:
             queue[tail] = s
             tail += 1
+    head = 0
     while head < tail:
         t = queue[head]
         head += 1
         for j in range(rev_ptr[t], rev_ptr[t + 1]):
             r = rev_row[j]
             s = row_state[r]
-            if not reached[s] and unknown[s] and policy[s] == r:
+            if not reached[s] and policy[s] == r:
                 reached[s] = True
                 queue[tail] = s
                 tail += 1
-    stats[0] = rho + slack
-    stats[1] = e + slack
-    stats[2] = c_min
-    stats[3] = c_mu
-    stats[4] = c_pos
-    stats[5] = c_pos_mu
-    stats[6] = G
-    stats[7] = sweeps
-    stats[8] = n_comp
-    stats[9] = largest
-    stats[10] = depth
-    stats[11] = slack
-    stats[12] = dense
-    for s in range(S):
-        if unknown[s] and not reached[s]:
-            return IMPROPER, J, policy, finite, allowed, enter, g, stats
-    return OK, J, policy, finite, allowed, enter, g, stats
+    return tail == S, stats
+
+
+@kernel()
+def component_system(states, policy, J, state_ptr, row_ptr, succ, prob, row_cost):
+    r"""The evaluation system of ``policy`` on one component: :math:`(I - P_{CC}) x = c + P_{C,
+    \mathrm{out}} J_\mathrm{out}` as COO triplets ``(i, j, v)`` over the local numbering of
+    ``states``, and the right-hand side."""
+    n = states.size
+    where = np.full(J.size, -1, np.int64)
+    for j in range(n):
+        where[states[j]] = j
+    m = n
+    for j in range(n):
+        r = policy[states[j]]
+        m += row_ptr[r + 1] - row_ptr[r]
+    I = np.empty(m, np.int64)
+    K = np.empty(m, np.int64)
+    V = np.empty(m)
+    b = np.empty(n)
+    k = 0
+    for j in range(n):
+        I[k], K[k], V[k] = j, j, 1.0
+        k += 1
+        r = policy[states[j]]
+        b[j] = row_cost[r]
+        for m_ in range(row_ptr[r], row_ptr[r + 1]):
+            t = succ[m_]
+            if where[t] >= 0:
+                I[k], K[k], V[k] = j, where[t], -prob[m_]
+                k += 1
+            else:
+                b[j] += prob[m_] * J[t]
+    return I[:k], K[:k], V[:k], b
+
+
+@kernel()
+def improve(states, J, policy, state_ptr, row_ptr, succ, prob, row_cost, allowed, tie):
+    """One policy improvement on a component: a state switches to a row lower than its own by
+    more than ``tie`` times its value; the number of switches."""
+    changed = 0
+    for j in range(states.size):
+        s = states[j]
+        own = q_value(policy[s], J, row_ptr, succ, prob, row_cost)
+        best, arg = own, policy[s]
+        for r in range(state_ptr[s], state_ptr[s + 1]):
+            if allowed[r]:
+                q = q_value(r, J, row_ptr, succ, prob, row_cost)
+                if q < best:
+                    best, arg = q, r
+        if best < own - tie * abs(own):
+            policy[s] = arg
+            changed += 1
+    return changed

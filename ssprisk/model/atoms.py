@@ -12,6 +12,7 @@ transitions too.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -24,6 +25,8 @@ __all__ = [
     "BUCKET_MIN_PADDING",
     "PaddedAtoms",
     "RaggedAtoms",
+    "RowArrays",
+    "row_arrays",
     "atom_widths_of",
     "padded_from_dense",
     "padded_from_sparse",
@@ -410,3 +413,45 @@ class AtomViews:
             width = int(self._widths.ravel()[pairs].max()) if pairs.size else 1
         rows = self._atoms.rows(pairs, width)
         return rows if outcome_costs else rows[:2]
+
+
+@dataclasses.dataclass(frozen=True)
+class RowArrays:
+    """The available state-action pairs of an SSP as flat rows (:attr:`SSP.row_arrays`).
+
+    State ``s`` owns the rows ``state_ptr[s]:state_ptr[s + 1]``, in action order; row ``r`` is
+    the pair ``(state[r], action[r])`` (flat index ``pair[r]``) and owns the atoms
+    ``atom_ptr[r]:atom_ptr[r + 1]`` of ``succ`` and ``prob`` (positive probabilities, distinct
+    successors in increasing order); ``cost[r]`` is its expected step cost.
+    """
+
+    state_ptr: np.ndarray
+    state: np.ndarray
+    action: np.ndarray
+    pair: np.ndarray
+    atom_ptr: np.ndarray
+    succ: np.ndarray
+    prob: np.ndarray
+    cost: np.ndarray
+
+
+def row_arrays(
+    pairs: np.ndarray, succ: np.ndarray, prob: np.ndarray, available: np.ndarray, cost: np.ndarray
+) -> RowArrays:
+    """:class:`RowArrays` from the positive atoms in pair order (``pairs``, ``succ``, ``prob``, as
+    :meth:`AtomViews.positive_atoms` gives them), the mask of available pairs (S, A) and the
+    expected step costs (S, A); read-only arrays."""
+    S, A = available.shape
+    avail = available.ravel()
+    keep = avail[pairs]
+    pairs, succ, prob = pairs[keep], succ[keep], prob[keep]
+    row_pair = np.flatnonzero(avail)
+    atom_ptr = np.zeros(row_pair.size + 1, dtype=np.int64)
+    np.cumsum(np.bincount(pairs, minlength=S * A)[row_pair], out=atom_ptr[1:])
+    state_ptr = np.zeros(S + 1, dtype=np.int64)
+    np.cumsum(available.sum(axis=1), out=state_ptr[1:])
+    arrays = RowArrays(state_ptr, row_pair // A, row_pair % A, row_pair, atom_ptr, succ.astype(np.int64),
+                       prob.astype(np.float64), np.asarray(cost, dtype=np.float64).ravel()[row_pair])  # fmt: skip
+    for f in dataclasses.fields(arrays):
+        getattr(arrays, f.name).flags.writeable = False
+    return arrays

@@ -24,7 +24,6 @@ two SSPs built from the same kernel through different constructors are identical
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Sequence
 from functools import cached_property
 
@@ -38,9 +37,11 @@ from ssprisk.model.atoms import (
     AtomViews,
     PaddedAtoms,
     RaggedAtoms,
+    RowArrays,
     atom_widths_of,
     padded_from_dense,
     padded_from_sparse,
+    row_arrays,
     width_buckets,
     worth_bucketing,
 )
@@ -67,26 +68,6 @@ __all__ = ["SSP", "AtomBucket", "BUCKET_MIN_PADDING", "RaggedAtoms", "check_ssp"
 
 #: The storage layouts of :class:`SSP` (its ``storage`` argument).
 STORAGES = ("auto", "padded", "ragged")
-
-
-@dataclasses.dataclass(frozen=True)
-class RowArrays:
-    """The available state-action pairs of an SSP as flat rows (:attr:`SSP.row_arrays`).
-
-    State ``s`` owns the rows ``state_ptr[s]:state_ptr[s + 1]``, in action order; row ``r`` is
-    the pair ``(state[r], action[r])`` (flat index ``pair[r]``) and owns the atoms
-    ``atom_ptr[r]:atom_ptr[r + 1]`` of ``succ`` and ``prob`` (positive probabilities, distinct
-    successors in increasing order); ``cost[r]`` is its expected step cost.
-    """
-
-    state_ptr: np.ndarray
-    state: np.ndarray
-    action: np.ndarray
-    pair: np.ndarray
-    atom_ptr: np.ndarray
-    succ: np.ndarray
-    prob: np.ndarray
-    cost: np.ndarray
 
 
 class SSP(AtomViews, LabelledOutcomes, PolicyViews):
@@ -474,26 +455,10 @@ class SSP(AtomViews, LabelledOutcomes, PolicyViews):
 
     @cached_property
     def row_arrays(self) -> RowArrays:
-        """The available pairs as flat rows of their positive atoms (:class:`RowArrays`), for
-        compiled passes over the whole model; computed once per SSP."""
-        S, A = self.n_states, self.n_actions
-        pairs, succ, prob = self.positive_atoms()
-        avail = self._available.ravel()
-        keep = avail[pairs]
-        pairs, succ, prob = pairs[keep], succ[keep], prob[keep]
-        row_pair = np.flatnonzero(avail)
-        atom_ptr = np.zeros(row_pair.size + 1, dtype=np.int64)
-        np.cumsum(np.bincount(pairs, minlength=S * A)[row_pair], out=atom_ptr[1:])
-        state_ptr = np.zeros(S + 1, dtype=np.int64)
-        np.cumsum(self._available.sum(axis=1), out=state_ptr[1:])
-        cost = self._cost.ravel()[row_pair].astype(np.float64)
-        if self._has_tcost:  # the expected step cost c(s, a) + sum_k p_k c_k(s, a)
-            cost = cost + (self.prob * self.outcome_cost).sum(axis=2).ravel()[row_pair]
-        arrays = RowArrays(state_ptr, row_pair // A, row_pair % A, row_pair, atom_ptr,
-                           succ.astype(np.int64), prob.astype(np.float64), cost)  # fmt: skip
-        for f in dataclasses.fields(arrays):
-            getattr(arrays, f.name).flags.writeable = False
-        return arrays
+        """The available pairs as flat rows of their positive atoms (:class:`~ssprisk.model.atoms.RowArrays`),
+        for compiled passes over the whole model; computed once per SSP."""
+        cost = self._cost if not self._has_tcost else self._cost + (self.prob * self.outcome_cost).sum(axis=2)
+        return row_arrays(*self.positive_atoms(), self._available, cost)
 
     @property
     def available(self) -> np.ndarray:

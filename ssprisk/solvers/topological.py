@@ -2,10 +2,11 @@ r"""The risk-neutral SSP in topological order, compiled from the arrays to the c
 
 For the expectation, :math:`J^* = \min_\mu \mathbb E_\mu[\text{total cost}]` over the proper
 policies (Storm's ``Rmin=? [F goal]``). :func:`topological` solves it the way Storm's
-topological solver does, in one compiled call (:func:`ssprisk.kernels.topological.solve_expectation`):
+topological solver does, compiled (:mod:`ssprisk.kernels.topological`):
 the states with a proper policy (almost-sure reachability), the longest runs of free
 actions, the strongly connected components of the allowed graph, each component solved
-once its exits are known (one state in closed form, more by Gauss-Seidel value iteration),
+once its exits are known (one state in closed form, a few by dense policy iteration, more by
+Gauss-Seidel value iteration or, where that mixes slowly, policy iteration with sparse LU),
 and the residuals of the result. The answer is then certified by the a-posteriori bound of
 :func:`ssprisk.solvers.certification.certify`, applied to the kernel's residuals:
 
@@ -24,13 +25,18 @@ free actions, :math:`G = \max g`, :math:`c_+` and :math:`c^\mu_+` the smallest p
 Where the pipeline does not apply it hands over to :func:`ssprisk.newton` with the same
 settings, and ``Solution.stats.methods`` says so: some state has no proper policy (the ill-posed
 answer and its message are Newton's), the free actions form a cycle (zero-cost end components:
-:func:`ssprisk.solve` collapses them first), a component's iteration does not settle within its
-sweep budget (slowly mixing chains, where exact evaluations are faster), or the bound misses
-``tol``. Options that ask for Newton's own machinery (``policy0``, ``certificate``,
+:func:`ssprisk.solve` collapses them first), a component has more than :data:`MAX_STATES` states
+or is a grid of at least :data:`~ssprisk.operators.linalg.AMG_MIN_UNKNOWNS` (rover grids from
+300×300 cells on, where Newton's AMG-preconditioned solves scale), a component solved exactly
+does not settle within :data:`EXACT_MAX_ITER` improvements, or the bound misses ``tol``.
+Options that ask for Newton's own machinery (``policy0``, ``certificate``,
 ``check_wellposed=False``, a ``linear_solver`` other than ``"auto"``) go straight to Newton.
 
-Small models cost O(1) Python-level calls: the flat arrays of an SSP
-(:meth:`ssprisk.SSP.row_arrays`) are built once and cached.
+A component that Gauss-Seidel does not settle within :data:`COMPONENT_SWEEPS` sweeps (or whose
+changes stop shrinking) is solved
+exactly in Python (policy iteration, each evaluation one sparse LU of the component) and the
+compiled loop resumes after it. Otherwise a model costs O(1) Python-level calls: the flat arrays
+of an SSP (:attr:`ssprisk.SSP.row_arrays`) are built once and cached.
 """
 
 from __future__ import annotations
@@ -39,26 +45,48 @@ import dataclasses
 import time
 
 import numpy as np
+import scipy.sparse as sp
 
 from ssprisk.model.mdp import SSP
 from ssprisk.operators.bellman import TIE_RTOL
+from ssprisk.operators.linalg import (
+    AMG_MIN_SYMMETRY,
+    AMG_MIN_UNKNOWNS,
+    AbsorbingSolver,
+    SingularSystemError,
+    edge_symmetry,
+)
 from ssprisk.risk import Expectation, RiskMeasure, as_measure
 from ssprisk.runtime.progress import check_progress
+from ssprisk.solvers.methods import newton
 from ssprisk.solvers.settings import NewtonSettings
 from ssprisk.solvers.solution import Solution, SolverStats
 from ssprisk.status import OPTIMAL
 from ssprisk.wellposed.certificate import RobustCertificate
 
-__all__ = ["topological", "applies", "pipeline", "MAX_WORK", "MAX_STATES", "DENSE_STATES", "STOP_RELATIVE"]
+__all__ = [
+    "topological",
+    "applies",
+    "pipeline",
+    "COMPONENT_SWEEPS",
+    "EXACT_MAX_ITER",
+    "MAX_STATES",
+    "DENSE_STATES",
+    "STOP_RELATIVE",
+]
 
-#: The Gauss-Seidel work allowed, in passes over all the model's transitions, before Newton
-#: takes over (a component gives up as soon as its measured convergence rate says the rest of
-#: the budget cannot be enough). A Newton solve costs the equivalent of a few hundred passes.
-MAX_WORK = 100.0
+#: Gauss-Seidel sweeps allowed per strongly connected component; one that does not settle
+#: within them is solved exactly (policy iteration with sparse LU, from the greedy rows of the
+#: last sweep).
+COMPONENT_SWEEPS = 100
 
-#: Components of more states are left to Newton at once (its sparse LU or AMG solves do not
-#: grow with the number of sweeps a large component needs; :data:`ssprisk.operators.linalg.AMG_MIN_UNKNOWNS`).
-MAX_STATES = 20_000
+#: Policy improvements allowed on one component solved exactly, before Newton takes over.
+EXACT_MAX_ITER = 50
+
+#: Models with a component of more states are left to Newton at once, as are those with a
+#: grid-like component of at least ``AMG_MIN_UNKNOWNS`` states (see :func:`_grid_like`): its
+#: AMG-preconditioned solves scale better than sweeps or a sparse LU of the component.
+MAX_STATES = 250_000
 
 #: Components of at most this many states are solved exactly by dense policy iteration (an LU
 #: of this size takes about a millisecond).
@@ -85,7 +113,9 @@ def with_first(sol: Solution, method: str) -> Solution:
     return dataclasses.replace(sol, stats=dataclasses.replace(sol.stats, methods=(method, *sol.stats.methods)))
 
 
-def topological(ssp: SSP, risk: RiskMeasure | str = "E", *, settings: NewtonSettings | None = None, **options) -> Solution:
+def topological(
+    ssp: SSP, risk: RiskMeasure | str = "E", *, settings: NewtonSettings | None = None, **options
+) -> Solution:
     r"""The minimal expected total cost, solved in topological order and certified (see the module docstring).
 
     Parameters
@@ -113,14 +143,13 @@ def topological(ssp: SSP, risk: RiskMeasure | str = "E", *, settings: NewtonSett
     Examples
     --------
     >>> import numpy as np, ssprisk
+    >>> from ssprisk.solvers.topological import topological
     >>> P = np.array([[[0.5, 0.5], [0.0, 1.0]]])
     >>> ssp = ssprisk.SSP.from_dense(P, [[1.0], [0.0]], goal=1, start=0)
-    >>> sol = ssprisk.topological(ssp)
+    >>> sol = topological(ssp)
     >>> round(sol.value_at(), 12), sol.status, sol.stats.methods
     (2.0, 'optimal', ('topological',))
     """
-    from ssprisk.solvers.methods import newton  # methods imports nothing of this module
-
     risk = as_measure(risk)
     check_expectation(risk, "topological")
     s = NewtonSettings.build(settings, **options)
@@ -132,53 +161,120 @@ def topological(ssp: SSP, risk: RiskMeasure | str = "E", *, settings: NewtonSett
 
 def pipeline(ssp: SSP, risk: Expectation, s: NewtonSettings) -> Solution | None:
     """The compiled pipeline's certified solution, or None when it declines (see the module docstring)."""
-    from ssprisk.kernels.topological import OK, solve_expectation  # compiled: loads numba on first use
+    from ssprisk.kernels import topological as kt  # compiled: loads numba on first use
 
     t0 = time.perf_counter()
     check_progress(s.progress)
     rows = ssp.row_arrays
-    c_pos_all = rows.cost[rows.cost > 0]
-    scale = float(c_pos_all.min()) if c_pos_all.size else 1.0
-    code, J, row_policy, finite, allowed, enter, g, st = solve_expectation(
-        rows.state_ptr, rows.state, rows.atom_ptr, rows.succ, rows.prob, rows.cost, ssp.is_goal,
-        STOP_RELATIVE * scale, MAX_WORK, MAX_STATES, DENSE_STATES, TIE_RTOL,
-    )  # fmt: skip
-    if code != OK or not finite.all():
+    model = (rows.state_ptr, rows.atom_ptr, rows.succ, rows.prob, rows.cost)
+    acyclic, finite, allowed, enter, rank, layer, g, comp_ptr, comp_states, rev_ptr, rev_row = kt.prepare(
+        rows.state_ptr, rows.state, rows.atom_ptr, rows.succ, rows.cost, ssp.is_goal
+    )
+    if not acyclic or not finite.all() or _grid_like(rows, allowed, comp_ptr, comp_states):
         return None
-    rho, e, c_min, c_mu, c_pos, c_pos_mu, G, sweeps, n_comp, largest, depth, slack, dense = st.tolist()
     unknown = ~ssp.is_goal
+    J = np.zeros(ssp.n_states)
+    row_policy = np.full(ssp.n_states, -1, dtype=np.int64)
+    kt.start_values(J, unknown, layer, allowed, rows.cost)
+    positive = rows.cost[allowed & (rows.cost > 0)]
+    scale = float(positive.min()) if positive.size else 1.0
+    options = np.array([STOP_RELATIVE * scale, COMPONENT_SWEEPS, DENSE_STATES, TIE_RTOL])
+    counts = np.zeros(4)  # sweeps, dense components, largest component, closed forms
+    c, exact, lin = 0, 0, AbsorbingSolver("direct")
+    while True:
+        code, c = kt.solve_components(
+            c, comp_ptr, comp_states, rank, enter, J, row_policy, *model, allowed, options, counts
+        )
+        if code == kt.OK:
+            break
+        if code != kt.NOT_CONVERGED or not _exact_component(
+            comp_states[comp_ptr[c] : comp_ptr[c + 1]], J, row_policy, model, allowed, lin
+        ):
+            return None
+        exact, c = exact + 1, c + 1
+    proper, st = kt.residuals(
+        J, row_policy, unknown, g, rows.state_ptr, rows.state, *model[1:], allowed, rev_ptr, rev_row, TIE_RTOL
+    )
+    rho, e, c_min, c_mu, c_pos, c_pos_mu, G, slack = st.tolist()
     relative, unit = _bound(J[unknown], g[unknown], rho, e, c_min, c_mu, c_pos, c_pos_mu, G)
-    if not relative <= s.tol:
+    if not proper or not relative <= s.tol:
         return None  # Newton, and its refinements, may still certify it
-    policy = np.where(row_policy >= 0, rows.action[np.maximum(row_policy, 0)], 0)
-    top = float(J.max(initial=0.0))
-    residual = max(rho, e) - slack
-    n_iter = int(sweeps)
+    sweeps, dense, largest, closed = (int(x) for x in counts)
+    n_comp = comp_ptr.size - 1
     message = (
-        f"solved in topological order: {int(n_comp)} strongly connected component(s), the largest of "
-        f"{int(largest)} state(s), {int(dense)} solved exactly, {n_iter} Gauss-Seidel sweep(s)"
+        f"solved in topological order: {n_comp} strongly connected component(s), the largest of {largest} "
+        f"state(s); {closed} in closed form, {dense} by dense policy iteration, {n_comp - closed - dense - exact} "
+        f"by {sweeps} Gauss-Seidel sweep(s) in all, {exact} by policy iteration with sparse LU"
     )
     if unknown.any():
         message += f"; certified: |J - J*| <= {relative:.1e} {unit}"
+    top = float(J.max(initial=0.0))
     pos = ssp.step_cost_min[unknown]
     pos = pos[pos > 0]
     horizon = top / float(pos.min()) if pos.size else 0.0
+    return Solution(
+        J=J, policy=np.where(row_policy >= 0, rows.action[np.maximum(row_policy, 0)], 0), n_iter=sweeps + lin.solves,
+        residuals=np.array([max(max(rho, e) - slack, 0.0) / max(1.0, top)]), method="topological", risk=risk,
+        start=ssp.start, state_labels=ssp.state_labels, action_labels=ssp.action_labels, message=message,
+        status=OPTIMAL, wall_time=time.perf_counter() - t0,
+        stats=SolverStats(worst_case_horizon=horizon, linear=lin.stats(), error_bound=relative,
+                          methods=("topological",)),
+        certificate=_certificate(ssp, risk, rows, finite, allowed, enter, layer), settings=s,
+    )  # fmt: skip
+
+
+def _grid_like(rows, allowed, comp_ptr, comp_states) -> bool:
+    """Whether some component has more than :data:`MAX_STATES` states, or at least
+    :data:`~ssprisk.operators.linalg.AMG_MIN_UNKNOWNS` and moves that mostly go both ways (a grid
+    world, :data:`~ssprisk.operators.linalg.AMG_MIN_SYMMETRY`): Newton's AMG-preconditioned solves
+    are then faster than sweeps or a sparse LU of the component."""
+    sizes = np.diff(comp_ptr)
+    if sizes.max(initial=0) > MAX_STATES:
+        return True
+    big = np.flatnonzero(sizes >= AMG_MIN_UNKNOWNS)
+    if not big.size:
+        return False
+    atom_row = np.repeat(np.arange(rows.pair.size), np.diff(rows.atom_ptr))
+    for c in big:
+        inside = np.zeros(rows.state_ptr.size - 1, bool)
+        inside[comp_states[comp_ptr[c] : comp_ptr[c + 1]]] = True
+        keep = allowed[atom_row] & inside[rows.state[atom_row]] & inside[rows.succ]
+        if edge_symmetry(rows.state[atom_row[keep]], rows.succ[keep], inside.size) >= AMG_MIN_SYMMETRY:
+            return True
+    return False
+
+
+def _exact_component(states, J, row_policy, model, allowed, lin: AbsorbingSolver) -> bool:
+    """Policy iteration on one component from its greedy rows, each evaluation by sparse LU
+    (:class:`~ssprisk.operators.linalg.AbsorbingSolver`); False if it does not settle or a
+    system is singular (an improper policy)."""
+    from ssprisk.kernels.topological import component_system, improve
+
+    n = states.size
+    for _ in range(EXACT_MAX_ITER):
+        i, k, v, b = component_system(states, row_policy, J, *model)
+        try:
+            x = lin.solve(sp.csc_array((v, (i, k)), shape=(n, n)), b)
+        except SingularSystemError:
+            return False
+        if not np.all(np.isfinite(x)):
+            return False
+        J[states] = x
+        if improve(states, J, row_policy, *model, allowed, TIE_RTOL) == 0:
+            return True
+    return False
+
+
+def _certificate(ssp: SSP, risk, rows, finite, allowed, enter, layer) -> RobustCertificate:
+    """The finiteness certificate of E from the pipeline's almost-sure reachability."""
     S, A = ssp.n_states, ssp.n_actions
     allowed_sa = np.zeros(S * A, bool)
     allowed_sa[rows.pair[allowed]] = True
-    cert = RobustCertificate(
-        finite=True, all_policies_finite=None, bound=np.inf, all_policies_bound=None, tau=int(depth),
+    return RobustCertificate(
+        finite=True, all_policies_finite=None, bound=np.inf, all_policies_bound=None, tau=int(layer.max(initial=0)),
         offending_states=np.empty(0, np.int64), finite_states=finite, allowed=allowed_sa.reshape(S, A),
         policy=np.where(enter >= 0, rows.action[np.maximum(enter, 0)], 0), u_bar=float("nan"),
         traps=np.empty(0, np.int64), risk=risk,
-    )  # fmt: skip
-    return Solution(
-        J=J, policy=policy.astype(np.int64), n_iter=n_iter,
-        residuals=np.array([max(residual, 0.0) / max(1.0, top)]), method="topological", risk=risk,
-        start=ssp.start, state_labels=ssp.state_labels, action_labels=ssp.action_labels, message=message,
-        status=OPTIMAL, wall_time=time.perf_counter() - t0,
-        stats=SolverStats(worst_case_horizon=horizon, error_bound=relative, methods=("topological",)),
-        certificate=cert, settings=s,
     )  # fmt: skip
 
 
