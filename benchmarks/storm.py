@@ -8,7 +8,11 @@ own, which builds the model again and times only the model checking, so that a m
 does not terminate costs at most ``--timeout`` (recorded as ``inf``):
 
 * ``ours``: ``ssprisk.solve(ssp, Expectation(), on_failure="return")``, everything included
-  (validation, the robust certificate, Newton, the a-posteriori bound);
+  (the compiled topological pipeline and its a-posteriori bound, or Newton where it hands over:
+  ``methods`` says what ran);
+* ``newton``: the same with ``method="newton"`` (the default before the topological pipeline:
+  validation, the robust certificate, Newton, the a-posteriori bound), the previous
+  implementation measured in the same run;
 * Storm's sound methods at relative precision 1e-12: ``topological`` (its default method with
   ``force_soundness``: an SCC decomposition, each SCC solved in topological order) and
   ``sound_vi`` (sound value iteration). Left out: optimistic value iteration (on consensus
@@ -171,8 +175,10 @@ def storm_time(source: dict, method: str, repeat: int, timeout: float, tmp: Path
 
 def compare(name: str, family: str, source: dict, ssp, constants: str, args, tmp: Path) -> dict:
     t_ours, sol = timed(lambda: solve(ssp, Expectation(), on_failure="return"), args.repeat)
+    t_newton, _ = timed(lambda: solve(ssp, Expectation(), method="newton", on_failure="return"), args.repeat)
     row = {"model": name, "family": family, "constants": constants, "states": ssp.n_states,
-           "transitions": ssp.positive_atoms()[0].size, "ours": t_ours, "status": sol.status}  # fmt: skip
+           "transitions": ssp.positive_atoms()[0].size, "ours": t_ours, "status": sol.status,
+           "methods": "+".join(sol.stats.methods), "newton": t_newton}  # fmt: skip
     ref = None
     for method in STORM_METHODS:
         row[method], values = storm_time(source, method, args.repeat, args.timeout, tmp)

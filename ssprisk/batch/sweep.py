@@ -25,7 +25,7 @@ its record's ``n_iter`` counts the budget levels, and the Monte Carlo and map an
 are for stationary policies, stay empty; or ``"constrained"``: :func:`ssprisk.solve_constrained`,
 ``risk`` the objective, ``constraint`` the bounds, e.g. ``"P(failure)<=0.05"``, its record's
 fields in :mod:`ssprisk.batch.constrained`),
-``method`` (``"newton"``), ``tol``, ``max_iter``, ``linear_solver`` (the solver's options,
+``method`` (``"auto"``), ``tol``, ``max_iter``, ``linear_solver`` (the solver's options,
 defaults as in :func:`ssprisk.solve`), ``runs`` (Monte Carlo runs of the optimal policy,
 default 0: none), ``floor`` and ``chain`` (rover grids: also compute the collision floor of
 the map, :func:`ssprisk.rover.collision_floor`, and the worst-case chain's horizon and effective
@@ -349,7 +349,7 @@ def _nested_fields(out: dict, obj, ssp: SSP, params: dict, key: str, seed: int) 
     """Fill in ``out`` for a nested task: :func:`ssprisk.solve`'s answer, then the analyses (a
     failing analysis leaves the answer in the record)."""
     opts = {k: params[k] for k in _SOLVER_OPTIONS if k in params}
-    sol = solve(ssp, parse_risk(params["risk"]), method=params.get("method", "newton"), on_failure="return",
+    sol = solve(ssp, parse_risk(params["risk"]), method=params.get("method", "auto"), on_failure="return",
                 progress=False, **opts)  # fmt: skip
     out.update(J=float(sol.value_at()), status=sol.status, n_iter=int(sol.n_iter), n_states=int(ssp.n_states))
     out["error_bound"] = float(sol.stats.error_bound) if sol.stats.error_bound is not None else math.nan
