@@ -1,8 +1,11 @@
-"""The compiled kernels against the numpy code they replaced, kept here as the reference.
+"""The compiled kernels against numpy references written here, within stated error bounds.
 
-The kernels promise the numpy code's floating-point operations in its order, so the checks
-are bitwise where that holds (the CVaR value for every width, the worst case for K <= 7) and
-to round-off elsewhere; the closed form of CVaR is checked independently in test_risk.py.
+Each reference computes the same quantity by other means (a stable ``argsort``, ``cumsum`` and
+``einsum`` for CVaR; a gather, ``sum`` and ``argmin`` for a budget level; ``np.add.at`` for the
+mass pushes; a layered Kahn for the longest paths), so the two agree to round-off, which the
+tests bound by a few ulps times the number of terms; integer results agree exactly. The entropic
+kernels keep numpy's order of summation and are checked to the bit (their module says so). The closed
+form of CVaR is checked independently in test_risk.py, EVaR there against 1-D minimization.
 """
 
 import os
@@ -19,26 +22,11 @@ from ssprisk.kernels.graph import longest_paths
 from ssprisk.kernels.levels import free_step_mass, level_step, push_mass
 from ssprisk.kernels.risk import cvar_values, cvar_values_checked, cvar_worst_case, plainly_valid
 
-
-def reference_cvar_values(vT, pT, eps):
-    """The numpy CVaR value: a stable odd-even transposition network on whole vectors, then
-    p / eps filled greedily from the largest value on (ssprisk before the kernels)."""
-    K = vT.shape[0]
-    vs, ps = [np.array(x) for x in vT], [np.array(x) for x in pT]
-    for r in range(K):
-        for i in range(r % 2, K - 1, 2):
-            swap = vs[i] < vs[i + 1]
-            vs[i], vs[i + 1] = np.where(swap, vs[i + 1], vs[i]), np.where(swap, vs[i], vs[i + 1])
-            ps[i], ps[i + 1] = np.where(swap, ps[i + 1], ps[i]), np.where(swap, ps[i], ps[i + 1])
-    before, total = np.zeros(vT.shape[1:]), np.zeros(vT.shape[1:])
-    for vk, pk in zip(vs, ps, strict=True):
-        total += np.clip(np.minimum(pk, eps - before), 0.0, None) * vk
-        before += pk
-    return total / eps
+U = np.finfo(float).eps / 2  # the unit round-off
 
 
 def reference_cvar_worst_case(v, p, eps):
-    """The numpy CVaR maximizer by a stable argsort, and its value by einsum."""
+    """The CVaR maximizer of each row by a stable argsort and cumsum, and its value by einsum."""
     order = np.argsort(-v, axis=-1, kind="stable")
     ps = np.take_along_axis(p, order, axis=-1)
     before = np.cumsum(ps, axis=-1) - ps
@@ -46,6 +34,16 @@ def reference_cvar_worst_case(v, p, eps):
     q = np.empty_like(qs)
     np.put_along_axis(q, order, qs, axis=-1)
     return np.einsum("...k,...k->...", q, v), q
+
+
+def cvar_tolerance(v, q, eps):
+    """A bound on the difference of two CVaR values of the rows computed in different orders:
+    the mass above an atom is within K u of exact in either, which moves the weight of the atom
+    where the fill stops by K u / eps, and the sum of K terms adds K u of their magnitude."""
+    K = v.shape[-1]
+    with np.errstate(invalid="ignore"):
+        scale = (q * np.abs(v)).sum(axis=-1) + np.abs(v).max(axis=-1) / eps
+    return 4 * (K + 1) * U * scale
 
 
 def distributions(K: int, n: int, seed: int):
@@ -63,20 +61,27 @@ def distributions(K: int, n: int, seed: int):
 
 @pytest.mark.parametrize("K", [1, 2, 3, 5, 7, 8, 11])
 @pytest.mark.parametrize("eps", [0.05, 0.3, 0.999])
-def test_cvar_kernels_equal_the_numpy_code(K, eps):
+def test_cvar_kernels_agree_with_argsort_cumsum_einsum(K, eps):
     v, p = distributions(K, 700, seed=K)
     with np.errstate(invalid="ignore"):  # inf * 0 on an unfilled infinite atom: NaN in both
-        ref_value = reference_cvar_values(v.T, p.T, eps)
-        ref_wc, ref_q = reference_cvar_worst_case(v, p, eps)
-    np.testing.assert_array_equal(cvar_values(v.T, p.T, eps), ref_value)
+        ref_value, ref_q = reference_cvar_worst_case(v, p, eps)
     value, q = cvar_worst_case(v, p, eps)
-    np.testing.assert_array_equal(q, ref_q)
-    finite = np.isfinite(ref_wc)
-    np.testing.assert_array_equal(np.isfinite(value), finite)
-    if K <= 7:
-        np.testing.assert_array_equal(value, ref_wc)
-    else:  # einsum's order of summation beyond seven atoms is its own
-        np.testing.assert_allclose(value[finite], ref_wc[finite], rtol=4 * K * np.finfo(float).eps)
+    # the weights: only the atom where the fill stops carries eps - P(above), within (K + 1) u
+    np.testing.assert_allclose(q, ref_q, rtol=0, atol=2 * (K + 1) * U / eps)
+    assert np.all(q >= 0) and np.all(q <= p / eps * (1 + 2 * U))
+    finite = np.isfinite(ref_value)
+    tol = cvar_tolerance(np.where(np.isfinite(v), v, 0.0), ref_q, eps)[finite]
+    for got in (value, cvar_values(v.T, p.T, eps)):
+        np.testing.assert_array_equal(got[~finite], ref_value[~finite])  # inf or NaN alike
+        assert np.all(np.abs(got[finite] - ref_value[finite]) <= tol)
+
+
+@pytest.mark.parametrize("K", [1, 5, 9])
+def test_the_cvar_kernels_compute_one_value(K):
+    """The value of the worst case is the value of cvar_values, to the bit: the same sum."""
+    v, p = distributions(K, 600, seed=10 + K)
+    v[~np.isfinite(v)] = 3.0
+    np.testing.assert_array_equal(cvar_worst_case(v, p, 0.2)[0], cvar_values(v.T, p.T, 0.2))
 
 
 def test_cvar_kernels_take_any_layout_and_read_only_arrays():
@@ -110,8 +115,10 @@ def test_plainly_valid_is_the_common_case_only():
 
 @pytest.mark.parametrize("K", [1, 3, 7, 8, 13, 21])
 @pytest.mark.parametrize("maximize", [False, True])
-def test_level_step_equals_gather_sum_argmin(K, maximize):
-    """One budget level: numpy's gather, product, sum over the atoms and arg-optimum, bitwise."""
+def test_level_step_agrees_with_gather_sum_argmin(K, maximize):
+    """One budget level against numpy's gather, product, sum over the atoms and arg-optimum: the
+    values within K u of the sum of their nonnegative terms, the actions equal wherever the
+    optimum is clear of the runner-up by more than that, and exact ties to the first action."""
     rng = np.random.default_rng(K)
     S, A, m = 60, 4, 500
     flat = np.exp(rng.normal(size=m) * 6)
@@ -121,17 +128,36 @@ def test_level_step_equals_gather_sum_argmin(K, maximize):
     allowed = rng.random((S, A)) < 0.8
     allowed[:, 2] |= ~allowed.any(axis=1)
     allowed[5] = False  # no action: the worst value, action 0
-    weight[7, :2] = weight[7, 3]  # ties: the first action, as argmin
+    allowed[7] = True
+    weight[7, 3, 0], flat[gather[7, 3, 0]] = 1.0, 1.0  # a positive sum
+    weight[7, :2] = weight[7, 3]  # exact ties: the same terms in the same order, and the optimum
     gather[7, :2] = gather[7, 3]
+    weight[7, 2] = weight[7, 3] * (0.5 if maximize else 2.0)
+    gather[7, 2] = gather[7, 3]
     worst = -np.inf if maximize else np.inf
-    level = np.where(allowed, (weight * flat[gather]).sum(axis=2), worst)
+    terms = weight * flat[gather]
+    sums = terms.sum(axis=2)
+    level = np.where(allowed, sums, worst)
+    tol = 2 * K * U * sums  # both sums within K u of the exact one: nonnegative terms
     act = np.argmax(level, axis=1) if maximize else np.argmin(level, axis=1)
+    rows = np.arange(S)
     value, action = level_step(flat, gather, weight, allowed, worst, maximize)
-    np.testing.assert_array_equal(action, act)
-    np.testing.assert_array_equal(value, level[np.arange(S), act])
+    live = allowed.any(axis=1)
+    assert not live[5] and value[5] == worst and action[5] == 0
+    assert np.all(allowed[rows, action][live])
+    assert np.all(np.abs(value[live] - level[rows, act][live]) <= tol[rows, act][live])
+    others = np.where(np.arange(A) == act[:, None], np.nan, level)
+    runner = np.nanmax(others, axis=1) if maximize else np.nanmin(others, axis=1)
+    with np.errstate(invalid="ignore"):  # worst - worst at state 5
+        clear = np.abs(level[rows, act] - runner) > 4 * tol.max(axis=1)
+    assert clear.sum() > S // 2  # the check below has something to check
+    np.testing.assert_array_equal(action[clear], act[clear])
+    assert action[7] == 0  # the tie of actions 0, 1, 3 goes to the first
 
 
-def test_push_mass_and_free_step_mass_equal_add_at():
+def test_push_mass_and_free_step_mass_agree_with_add_at():
+    """Both pushes against np.add.at: every cell within n u of its value, n the flows it gets
+    (all nonnegative)."""
     rng = np.random.default_rng(5)
     S, K, ring = 80, 5, 4
     succ = rng.integers(0, S, (S, K)).astype(np.int32)
@@ -139,19 +165,24 @@ def test_push_mass_and_free_step_mass_equal_add_at():
     steps = rng.integers(0, ring, (S, K))
     y = rng.random(S) * (rng.random(S) < 0.6)
     pending = rng.random((ring, S))
-    expected = pending.copy()
+    expected, count = pending.copy(), np.ones((ring, S))
     flow = y[:, None] * prob
     pay = (y[:, None] > 0) & (steps > 0) & (flow > 0)
     np.add.at(expected, ((3 + steps[pay]) % ring, succ[pay]), flow[pay])
+    np.add.at(count, ((3 + steps[pay]) % ring, succ[pay]), 1.0)
     push_mass(y, succ, prob, steps, 3, pending)
-    np.testing.assert_array_equal(pending, expected)
+    assert np.all(np.abs(pending - expected) <= 2 * count * U * expected)
+    assert count.max() > 3  # some cells add several flows
 
     absorbing = rng.random(S) < 0.2
     holding = np.flatnonzero((y > 0) & ~absorbing)
     free = (steps[holding] == 0) & (prob[holding] > 0)
-    expected = y.copy()
+    expected, count = y.copy(), np.ones(S)
     np.add.at(expected, succ[holding][free], (y[holding, None] * prob[holding])[free])
-    np.testing.assert_array_equal(free_step_mass(y, succ, prob, steps, absorbing), expected)
+    np.add.at(count, succ[holding][free], 1.0)
+    got = free_step_mass(y, succ, prob, steps, absorbing)
+    assert np.all(np.abs(got - expected) <= 2 * count * U * expected)
+    assert np.any(got != y)  # some mass moved
 
 
 def entropic_rows(seed: int, K: int = 5):

@@ -1,13 +1,13 @@
 """``@kernel``: numba's ``@njit(cache=True)``, compiling and loading with SIGINT/SIGTERM held back.
 
-numba compiles a kernel, or loads it from the cache, through ``Dispatcher.compile``, which
-calls back from LLVM into Python through ctypes. A ``KeyboardInterrupt`` raised in such a
-callback is printed and dropped ("Exception ignored on calling ctypes callback function"),
-and numba then fails with "no compiled object yet": a Ctrl-C in that window turned an
-interrupted run into an error (exit 1 instead of 130). So every kernel's ``compile`` runs
-inside :func:`ssprisk.runtime.processes.deferred_signals`, and a signal that arrives then is
-raised right after, at a point where Python handles it. Compiled calls do not pass through
-here: only the first call of a new signature pays the two handler swaps.
+numba compiles a kernel, or loads it from the cache, in ``Dispatcher.compile``, which calls back
+from LLVM into Python through ctypes. A ``KeyboardInterrupt`` raised in such a callback is
+printed and dropped ("Exception ignored on calling ctypes callback function"), and numba then
+fails with "no compiled object yet". So every kernel's ``compile`` runs inside
+:func:`ssprisk.runtime.processes.deferred_signals`: a signal that arrives during it is raised
+right after it returns, with the kernel compiled, and an interrupted run exits as interrupted.
+Compiled calls do not pass through here: only the first call of a new signature pays the two
+handler swaps.
 """
 
 from __future__ import annotations

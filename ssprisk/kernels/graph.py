@@ -2,11 +2,10 @@ r"""Graph passes of the certificate: the longest run of a set of pairs, by Kahn'
 
 :func:`ssprisk.operators.graph.longest_run` needs :math:`h(s) = 1 + \max h(s')` over the
 distinct successors of the pairs of a set (:math:`h = 0` on states without such a pair,
-:math:`+\infty` on those that reach a cycle): the longest path to a sink. numpy did one
-``unique`` and one gather per layer of the topological order, a Python loop of depth
-:math:`\max h`; here it is one pass over the reversed edges with a queue. The values are
-integers (or :math:`+\infty`), so the result is exact: ``tests/test_kernels.py``
-(``test_longest_paths_equal_the_layered_kahn``) checks it against a layered Kahn written there.
+:math:`+\infty` on those that reach a cycle): the longest path to a sink. :func:`longest_paths`
+computes it in one pass over the reversed edges, in Kahn's topological order with a queue: a
+state is final once all its successors are, so the work is linear in the edges. The values are
+integers (or :math:`+\infty`) and exact.
 """
 
 from __future__ import annotations
@@ -20,9 +19,21 @@ __all__ = ["longest_paths"]
 
 @kernel()
 def longest_paths(out_degree, back_indptr, back_indices):
-    """``h`` (float64, shape (S,)) from the number of distinct successors of each state and the
-    reversed graph in CSR form (``back_indices[back_indptr[s]:back_indptr[s + 1]]`` are the
-    states with an edge into ``s``, each once)."""
+    r"""The longest path to a sink from each state, :math:`+\infty` where a cycle is reachable.
+
+    Parameters
+    ----------
+    out_degree : ndarray of int, shape (S,)
+        The number of distinct successors of each state.
+    back_indptr, back_indices : ndarray of int
+        The reversed graph in CSR form: ``back_indices[back_indptr[s]:back_indptr[s + 1]]`` are
+        the states with an edge into ``s``, each once.
+
+    Returns
+    -------
+    ndarray of float64, shape (S,)
+        :math:`h(s) = 0` on the sinks, :math:`1 + \max h(s')` over the successors elsewhere.
+    """
     S = out_degree.size
     remaining = out_degree.astype(np.int64)
     h = np.zeros(S)

@@ -6,14 +6,19 @@ A level without free steps is one Bellman step over every state (``ssprisk.stati
     X_b(s) = \operatorname{opt}_a \sum_k w_{sak}\, X_{b - c_{sak}}(s'_{sak}),
 
 where the values of the lower levels are read from a ring buffer through precomputed flat
-indices (goal and free atoms read two constant cells). numpy did it as a gather of
-:math:`S A K` values, a product, a sum over the atoms and an argmin, four passes over
-:math:`S A K` or :math:`S A` arrays; here it is one loop. The sum over the atoms is numpy's
-pairwise summation in its order (sequential below eight atoms, eight accumulators from eight
-to 127), and ties go to the first action, as ``argmin`` does: the results equal, to the last
-bit, the numpy gather, sum and argmin of ``tests/test_kernels.py``
-(``test_level_step_equals_gather_sum_argmin``; the pushes: ``test_push_mass_and_free_step_mass_equal_add_at``,
-against ``np.add.at``).
+indices (goal and free atoms read two constant cells). :func:`level_step` does it in one loop:
+for each state and allowed action one straight sum over the atoms, and the first action that
+attains the optimum (a strict comparison, so ties go to the lowest action index). The terms are
+nonnegative (probabilities times reach probabilities or shortfalls), so each sum is within
+:math:`K u \sum_k w_k X_k` of the exact one (:math:`u = 2^{-53}`).
+
+:func:`push_mass` and :func:`free_step_mass` move the exact cost distribution's mass along a
+policy's rows: each target cell adds its incoming flows, states in increasing order and atoms in
+their order; the flows are nonnegative, so each cell is within :math:`n u` of its exact value
+relative to it, :math:`n` the number of flows it receives.
+
+:func:`pairwise_sum` is numpy's ``add.reduce`` order of a short vector, for the kernels of
+:mod:`ssprisk.kernels.entropic`.
 """
 
 from __future__ import annotations
@@ -34,8 +39,9 @@ _STEP = types.Tuple((types.float64[::1], types.int64[::1]))(_F1, _I3, _F3, _B2, 
 
 @kernel()
 def pairwise_sum(x, n):
-    """numpy's ``add.reduce`` of ``x[:n]`` along a contiguous axis, in its order, for n < 128
-    (beyond, sequential: numpy would recurse, which changes only the round-off)."""
+    """The sum of ``x[:n]`` in the order of numpy's ``add.reduce`` along a contiguous axis for
+    ``n < 128`` (sequential below 8 terms, else 8 interleaved accumulators, then the remainder);
+    sequential from ``n = 128`` on."""
     if n < 8 or n >= 128:
         res = 0.0
         for i in range(n):
@@ -80,20 +86,21 @@ def level_step(flat, gather, weight, allowed, worst, maximize):
     Returns
     -------
     value : ndarray of shape (S,)
+        :math:`\operatorname{opt}_a \sum_k w_{sak}\, \mathrm{flat}[g_{sak}]` over the allowed
+        actions, ``worst`` where none is.
     action : ndarray of int64, shape (S,)
+        The first action (lowest index) that attains ``value``; 0 where none is allowed.
     """
     S, A, K = weight.shape
     value, action = np.empty(S), np.zeros(S, np.int64)
-    terms = np.empty(K)
     for s in range(S):
         best = worst
         for a in range(A):
+            q = worst
             if allowed[s, a]:
+                q = 0.0
                 for k in range(K):
-                    terms[k] = weight[s, a, k] * flat[gather[s, a, k]]
-                q = pairwise_sum(terms, K)
-            else:
-                q = worst
+                    q += weight[s, a, k] * flat[gather[s, a, k]]
             if a == 0 or (q > best if maximize else q < best):
                 best, action[s] = q, a
         value[s] = best
@@ -102,10 +109,22 @@ def level_step(flat, gather, weight, allowed, worst, maximize):
 
 @kernel()  # compiled per index dtype on first use
 def push_mass(y, succ, prob, steps, g, pending):
-    r"""Move the mass ``y`` (shape (S,)) at cost level ``g`` along the policy's rows ``succ``,
-    ``prob``, ``steps`` (shape (S, K)) to the levels ``g + steps`` of the ring ``pending``
-    (shape (ring, S)), states in increasing order and atoms in their order (``np.add.at``'s
-    order, to the bit); free and null atoms stay."""
+    r"""Move the mass ``y`` at cost level ``g`` one step along a policy's rows, into the ring of
+    later levels, in place.
+
+    Every state :math:`s` with :math:`y_s > 0` sends :math:`y_s\, \mathrm{prob}_{sk}` to state
+    ``succ[s, k]`` on level ``(g + steps[s, k]) % ring`` for each atom with ``steps[s, k] > 0``;
+    free atoms (``steps == 0``) and null flows add nothing.
+
+    Parameters
+    ----------
+    y : ndarray of float64, shape (S,)
+    succ, prob, steps : ndarray, shape (S, K)
+        The policy's successor, probability and cost in levels of each atom.
+    g : int
+    pending : ndarray of float64, shape (ring, S)
+        The mass waiting on the next levels, by level modulo ``ring``.
+    """
     ring = pending.shape[0]
     S, K = succ.shape
     for s in range(S):
@@ -118,9 +137,24 @@ def push_mass(y, succ, prob, steps, g, pending):
 
 @kernel()
 def free_step_mass(x, succ, prob, steps, absorbing):
-    r"""``x`` plus the mass its free atoms (``steps == 0``) carry on, one step, from every state
-    that holds mass and is not ``absorbing``: the cost level's mass where free steps lead only
-    into the goal (states and atoms in ``np.add.at``'s order, to the bit)."""
+    r"""``x`` plus the mass its free atoms carry on in one step: the mass of a cost level when
+    free steps lead only into the goal.
+
+    Every state :math:`s` with :math:`x_s > 0` that is not ``absorbing`` sends :math:`x_s\,
+    \mathrm{prob}_{sk}` to ``succ[s, k]`` for each atom with ``steps[s, k] == 0`` and a positive
+    probability; ``x`` itself is not changed.
+
+    Parameters
+    ----------
+    x : ndarray of float64, shape (S,)
+    succ, prob, steps : ndarray, shape (S, K)
+        As for :func:`push_mass`.
+    absorbing : ndarray of bool, shape (S,)
+
+    Returns
+    -------
+    ndarray of float64, shape (S,)
+    """
     S, K = succ.shape
     y = x.copy()
     for s in range(S):

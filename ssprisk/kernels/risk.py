@@ -1,38 +1,40 @@
 r"""CVaR and EVaR of many short distributions at once: values, worst-case distributions, roots.
 
-For one distribution :math:`(v_k, p_k)_{k<K}` sorted by decreasing value (stably: equal
-values keep their order), the CVaR envelope's maximizer fills the upper bound
+**CVaR.** For one distribution :math:`(v_k, p_k)_{k<K}` sorted by decreasing value (stably:
+equal values keep their order), the maximizer of the CVaR envelope fills the upper bound
 :math:`p/\varepsilon` greedily,
 
 .. math::
-    q_k = \frac{1}{\varepsilon}\,\max\big(0, \min(p_k, \varepsilon - P_{<k})\big),
-    \qquad \mathrm{CVaR}_\varepsilon = \sum_k q_k v_k,
+    w_k = \max\big(0, \min(p_k, \varepsilon - P_{<k})\big), \qquad q_k = w_k / \varepsilon,
+    \qquad \mathrm{CVaR}_\varepsilon = \frac{1}{\varepsilon} \sum_k w_k v_k,
 
 with :math:`P_{<k}` the mass of the atoms before :math:`k` (Rockafellar & Uryasev, 2002; see
-:class:`ssprisk.CVaR`). The numpy code this replaces sorted with an odd-even transposition
-network on whole vectors (about 115 vector passes for :math:`K = 5`) and ``argsort``; here the
-same network runs on blocks of 256 distributions that stay in cache, each compare-exchange a
-branch-free select across the block (a per-distribution sort branches on every comparison and
-was slower than numpy's sort). The operations on each value
-are those of the numpy references in ``tests/test_kernels.py`` (``reference_cvar_values``,
-``reference_cvar_worst_case``: ``test_cvar_kernels_equal_the_numpy_code``), in their order, so the
-results agree to the last bit: the value
-accumulates :math:`w_k v_k` from the largest atom on and divides by :math:`\varepsilon` once;
-the worst case computes :math:`P_{<k}` as numpy's ``cumsum(p) - p`` and its value
-:math:`\langle q, v\rangle` with the two interleaved accumulators of numpy's ``einsum`` for
-:math:`K \le 7` (beyond, the order differs from einsum's by round-off only).
+:class:`ssprisk.CVaR`). Every kernel computes :math:`P_{<k}` as a running sum and the value as
+one straight sum of :math:`w_k v_k` in sorted order, divided once by :math:`\varepsilon`; so
+:func:`cvar_values`, :func:`cvar_values_checked` and the value of :func:`cvar_worst_case` agree
+to the bit. Against exact arithmetic, :math:`P_{<k}` is within :math:`K u` (:math:`u =
+2^{-53}`), which moves only the weight of the atom where the fill stops, and the value is within
+:math:`O(K u)\,(\sum_k q_k |v_k| + |v_{\text{edge}}| / \varepsilon)`, the scale of
+:meth:`ssprisk.CVaR.rounding_scale`.
+
+The sort is an odd-even transposition network (:math:`K` rounds of compare-exchanges of
+neighbours, which never exchange equal values) run on blocks of :data:`_BLOCK` distributions
+that stay in cache, each compare-exchange a branch-free select across the block, which
+vectorizes (a sort per distribution branches on every comparison and is slower).
 
 The public ``CVaR.value`` goes through :func:`cvar_values_checked`, which reads the rows in
-order, checks the common case of the input (as :func:`plainly_valid`) and computes the same
-values in the same pass (the :meth:`ssprisk.RiskMeasure.checked_value_kernel` hook).
+order, checks the common case of the input (as :func:`plainly_valid`) and computes the values
+in the same pass (the :meth:`ssprisk.RiskMeasure.checked_value_kernel` hook).
 
-EVaR (:func:`evar_columns`) is :class:`ssprisk.EVaR`'s algorithm, its safeguarded Newton
-iteration on :math:`\log z` run column by column instead of on shrinking batches, with numpy's
-pairwise sums over the atoms (when it replaced the batched numpy code, since removed, the two
-agreed to the bit on 240,000 random distributions of 2 to 5 atoms: ``benchmarks/HISTORY.md``); a
-column still open after ``max_iter`` Newton steps is bisected until its own bracket is below
-``rtol``. It is checked now against independent methods in ``tests/test_risk.py`` (1-D
-minimization, golden section, the Newton fixed point), not against numpy code.
+**EVaR.** :func:`evar_columns` is :class:`ssprisk.EVaR`'s algorithm, its safeguarded Newton
+iteration on :math:`\log z` for the root of :math:`\mathrm{KL}(q_z \| p) = \ln(1/\varepsilon)`,
+one column at a time; a column still open after ``max_iter`` Newton steps is bisected until its
+own bracket is below ``rtol``. Its sums over the atoms are straight sums of terms of one sign
+(:math:`p_k e^{t y_k} > 0`, :math:`p_k \operatorname{expm1}(t y_k) \le 0` on the scaled values
+:math:`y \le 0`), so each has a relative error below :math:`K u` and needs no compensation;
+the certified EVaR (:meth:`ssprisk.EVaR.precise_kernel`) takes the root only as a starting
+point and bounds its own error at any root. ``tests/test_risk.py`` checks the values against
+independent methods (1-D minimization, golden section, the Newton fixed point).
 """
 
 from __future__ import annotations
@@ -43,7 +45,6 @@ import numpy as np
 from numba import types
 
 from ._jit import kernel
-from .levels import pairwise_sum
 
 # Explicit signatures over read-only arrays of any layout, which every float64 array matches:
 # one compilation per kernel, when the module first loads (then from the cache).
@@ -61,8 +62,9 @@ _BLOCK = 256
 
 @kernel()
 def _sorted_block(vT, pT, start, m, vs, ps, order, track):
-    """Columns ``start .. start + m`` of the atoms-first ``vT``, ``pT`` into ``vs``, ``ps`` (K, m),
-    sorted by :func:`_network`; ``order[k, i]`` is the atom at rank k (with ``track``)."""
+    """Copy columns ``start .. start + m`` of the atoms-first ``vT``, ``pT`` (shape (K, n)) into
+    ``vs``, ``ps`` (shape (K, block)) and sort them with :func:`_network`; with ``track``,
+    ``order[k, i]`` is the original index of the atom at rank ``k`` of column ``i``."""
     K = vT.shape[0]
     for k in range(K):
         for i in range(m):
@@ -75,12 +77,13 @@ def _sorted_block(vT, pT, start, m, vs, ps, order, track):
 
 @kernel()
 def _network(vs, ps, order, m, track):
-    """Sort the first ``m`` columns of ``vs`` (K, block) by decreasing value, ``ps`` (and with
-    ``track`` the atoms' ``order``) alongside, stably.
+    """Sort the first ``m`` columns of ``vs`` (shape (K, block)) by decreasing value, in place,
+    with ``ps`` (and, with ``track``, ``order``) permuted alongside.
 
-    An odd-even transposition network (K rounds of compare-exchanges of neighbours): equal
-    values are never exchanged, so ties keep their order. Each compare-exchange is a select
-    across the block, which vectorizes; a per-column sort would branch on every comparison.
+    An odd-even transposition network: K rounds of compare-exchanges of neighbours, which sort
+    any K values. A pair is exchanged only if the first value is strictly smaller, so equal
+    values keep their order (the sort is stable). Each compare-exchange is a select across the
+    block, which vectorizes.
     """
     K = vs.shape[0]
     for r in range(K):
@@ -101,14 +104,16 @@ def _network(vs, ps, order, m, track):
 
 @kernel()
 def _fill(vs, ps, m, eps, before, total, out, start):
-    """``out[start + i]``: the CVaR of sorted column ``i < m``, filling p / eps greedily from the
-    largest value on, one accumulation per atom and one division."""
+    r"""``out[start + i]`` for ``i < m``: the CVaR of sorted column ``i`` of ``vs``, ``ps``,
+    :math:`rac{1}{arepsilon}\sum_k w_k v_k` with :math:`w_k = \max(0, \min(p_k, arepsilon -
+    P_{<k}))`, the running mass :math:`P_{<k}` in ``before`` and the sum in ``total`` (scratch
+    of shape (block,))."""
     before[:m] = 0.0
     total[:m] = 0.0
     for k in range(vs.shape[0]):
         for i in range(m):
-            w = min(ps[k, i], eps - before[i])
-            total[i] += (w if w > 0.0 else 0.0) * vs[k, i]
+            w = max(0.0, min(ps[k, i], eps - before[i]))
+            total[i] += w * vs[k, i]
             before[i] += ps[k, i]
     for i in range(m):
         out[start + i] = total[i] / eps
@@ -141,11 +146,27 @@ def cvar_values(vT, pT, eps):
 
 @kernel(_CHECKED)
 def cvar_values_checked(v, p, eps, tol):
-    r"""``(values, ok)``: :func:`cvar_values` of the rows of the atoms-last ``v``, ``p`` (shape
-    (n, K)), validated in the same pass: ``ok`` is :func:`plainly_valid` (then the values are
-    :func:`cvar_values`', to the bit); when it is False the values are unset, and the caller
-    takes the full checks. Reading the rows in order while it checks them is what makes it
-    faster than the check and the atoms-first kernel one after the other."""
+    r""":func:`cvar_values` of the rows of the atoms-last ``v``, ``p``, validated in the same pass.
+
+    Parameters
+    ----------
+    v, p : ndarray of float64, shape (n, K)
+    eps : float in (0, 1)
+    tol : float
+        The tolerance of the row sums of ``p``.
+
+    Returns
+    -------
+    values : ndarray of shape (n,)
+        Equal to :func:`cvar_values` of ``v.T``, ``p.T`` to the bit when ``ok``; unset otherwise.
+    ok : bool
+        :func:`plainly_valid` of ``v``, ``p``: when False the caller takes the full checks.
+
+    Notes
+    -----
+    Each row is read once, in order, checked and copied into the sorting block; the atoms-first
+    kernel on atoms-last input would read it with strides.
+    """
     N, K = v.shape
     out = np.empty(N)
     vs, ps, order = np.empty((K, _BLOCK)), np.empty((K, _BLOCK)), np.empty((K, 0), np.int64)
@@ -154,8 +175,7 @@ def cvar_values_checked(v, p, eps, tol):
         return out, False
     for start in range(0, N, _BLOCK):
         m = min(_BLOCK, N - start)
-        # plainly_valid's check, fused with the copy (a shared helper, a second pass over each
-        # row, measured 20% slower on 10^6 rows)
+        # plainly_valid's check, fused with the copy into the block
         for i in range(m):
             mass = 0.0
             for k in range(K):
@@ -173,7 +193,7 @@ def cvar_values_checked(v, p, eps, tol):
 
 @kernel(_WORST)
 def cvar_worst_case(v, p, eps):
-    r"""The CVaR value :math:`\langle q^\star, v\rangle` and maximizer :math:`q^\star` of each row.
+    r"""The CVaR value and maximizer :math:`q^\star` of each row.
 
     Parameters
     ----------
@@ -184,40 +204,38 @@ def cvar_worst_case(v, p, eps):
     Returns
     -------
     value : ndarray of shape (n,)
+        :math:`\frac{1}{\varepsilon}\sum_k w_k v_k`, equal to :func:`cvar_values` of the same
+        rows to the bit; it equals :math:`\langle q^\star, v\rangle` up to round-off.
     q : ndarray of shape (n, K)
+        :math:`q^\star_k = w_k / \varepsilon` at the atom's own position: :math:`0 \le q^\star
+        \le p / \varepsilon`, and :math:`\sum_k q^\star_k = 1` up to round-off.
     """
     N, K = v.shape
     value = np.empty(N)
     q = np.empty((N, K))
     vs, ps, order = np.empty((K, _BLOCK)), np.empty((K, _BLOCK)), np.empty((K, _BLOCK), np.int64)
-    run = np.empty(_BLOCK)
+    before, total = np.empty(_BLOCK), np.empty(_BLOCK)
     for start in range(0, N, _BLOCK):
         m = min(_BLOCK, N - start)
         _sorted_block(v.T, p.T, start, m, vs, ps, order, True)
-        run[:m] = 0.0
+        before[:m] = 0.0
+        total[:m] = 0.0
         for k in range(K):
             for i in range(m):
-                run[i] += ps[k, i]
-                w = min(ps[k, i], eps - (run[i] - ps[k, i]))  # numpy's cumsum(p) - p, to the bit
-                q[start + i, order[k, i]] = (w if w > 0.0 else 0.0) / eps
-        for i in range(start, start + m):  # <q, v> with einsum's two interleaved accumulators
-            even, odd = q[i, 0] * v[i, 0], 0.0
-            for k in range(1, K):
-                if k % 2 == 0:
-                    even += q[i, k] * v[i, k]
-                elif k == 1:
-                    odd = q[i, k] * v[i, k]
-                else:
-                    odd += q[i, k] * v[i, k]
-            value[i] = even + odd
+                w = max(0.0, min(ps[k, i], eps - before[i]))
+                total[i] += w * vs[k, i]
+                before[i] += ps[k, i]
+                q[start + i, order[k, i]] = w / eps
+        for i in range(m):
+            value[start + i] = total[i] / eps
     return value, q
 
 
 @kernel(types.boolean(_IN2, _IN2, types.float64))
 def plainly_valid(v, p, tol):
-    """Whether every probability of the (n, K) ``p`` is positive, every row sums to 1 within
-    ``tol`` and no value of ``v`` is NaN: the common case of the public API's validation, in
-    one pass (a NaN or infinite probability fails the row sum)."""
+    """Whether ``v``, ``p`` (shape (n, K), n, K > 0) are the common case of a valid input: every
+    probability positive, every row of ``p`` summing to 1 within ``tol`` (a straight sum), no
+    value NaN. A NaN or infinite probability fails the row sum."""
     N, K = p.shape
     if N == 0 or K == 0:
         return False
@@ -232,42 +250,56 @@ def plainly_valid(v, p, tol):
     return True
 
 
-@kernel(error_model="numpy")  # IEEE division, as numpy's
-def _kl_gap(logt, y, p, target, buf):
-    """KL(q_t || p) - ln(1/eps) and its derivative in log t, for one distribution ``y``, ``p``
-    (shape (K,); ``buf``: scratch of shape (3, K))."""
+# error_model="numpy": a division by zero gives inf or NaN (IEEE), it does not raise
+@kernel(error_model="numpy")
+def _kl_gap(logt, y, p, target):
+    r""":math:`g = \mathrm{KL}(q_t \| p) - \ln(1/\varepsilon)` and :math:`dg / d\log t` for one
+    distribution ``y``, ``p`` (shape (K,), :math:`y \le 0`), at :math:`t = e^{\log t}`.
+
+    With :math:`w_k = p_k e^{t y_k}`, :math:`Z = \sum_k w_k`, :math:`m = \sum_k w_k y_k / Z` and
+    :math:`\sigma^2 = \sum_k w_k y_k^2 / Z - m^2` (the mean and variance of :math:`y` under
+    :math:`q_t = w / Z`): :math:`g = t m - \log Z - \ln(1/\varepsilon)` and :math:`dg/d\log t =
+    t^2 \sigma^2` (``target`` is :math:`\ln(1/\varepsilon)`; :math:`\sigma^2` clipped at 0).
+    """
     t = math.exp(logt)
-    K = y.shape[0]
-    for k in range(K):
+    Z = first = second = 0.0
+    for k in range(y.shape[0]):
         w = p[k] * math.exp(t * y[k])  # y <= 0 and t > 0: no overflow
-        buf[0, k], buf[1, k] = w, w * y[k]
-        buf[2, k] = buf[1, k] * y[k]
-    Z = pairwise_sum(buf[0], K)
-    m = pairwise_sum(buf[1], K) / Z
-    var = max(pairwise_sum(buf[2], K) / Z - m * m, 0.0)
+        wy = w * y[k]
+        Z += w
+        first += wy
+        second += wy * y[k]
+    m = first / Z
+    var = max(second / Z - m * m, 0.0)
     return t * m - math.log(Z) - target, t * t * var
 
 
-@kernel(error_model="numpy")  # IEEE division, as numpy's
+@kernel(error_model="numpy")
 def _evar_root(y, p, target, t0, rtol, max_iter):
-    """The root t > 0 of KL(q_t || p) = ln(1/eps) of one distribution (shape (K,)), by the safeguarded Newton
-    iteration on log t of :class:`ssprisk.EVaR`: bracketed, a step that leaves the bracket goes
-    halfway to its end, 2-cycles are broken at the midpoint from the eighth step on, and a
-    column left after ``max_iter`` steps is bisected until its bracket is below ``rtol``."""
-    K = y.shape[0]
-    buf = np.empty((3, K))
-    for k in range(K):
-        buf[0, k] = p[k] * y[k]
-        buf[1, k] = buf[0, k] * y[k]
-    mean = pairwise_sum(buf[0], K)
-    var_p = max(pairwise_sum(buf[1], K) - mean**2, 1e-300)
-    guess = math.log(math.sqrt(2.0 * target / var_p))  # KL ~ t^2 var / 2 for small t
+    r"""The root :math:`t > 0` of :math:`\mathrm{KL}(q_t \| p) = \ln(1/\varepsilon)` (``target``)
+    of one distribution (shape (K,), :math:`y \le 0`).
+
+    The safeguarded Newton iteration on :math:`\log t` of :class:`ssprisk.EVaR`, started from
+    ``t0`` if it is finite and positive, else from :math:`\sqrt{2 \ln(1/\varepsilon) /
+    \operatorname{Var}_p y}` (:math:`\mathrm{KL} \approx t^2 \operatorname{Var}_p y / 2` for
+    small :math:`t`): the bracket :math:`[-60, 80]` of :math:`\log t` shrinks at every step, a
+    step that leaves it goes halfway to its end, 2-cycles are broken at the midpoint from the
+    eighth step on; a root still open after ``max_iter`` steps is bisected until its bracket is
+    below ``rtol``.
+    """
+    mean = second = 0.0
+    for k in range(y.shape[0]):
+        py = p[k] * y[k]
+        mean += py
+        second += py * y[k]
+    var_p = max(second - mean**2, 1e-300)
+    guess = math.log(math.sqrt(2.0 * target / var_p))
     if math.isfinite(t0) and t0 > 0:
         guess = math.log(t0)
     logt = min(max(guess, -59.0), 79.0)
     lo, hi, prev, flips = -60.0, 80.0, np.nan, 0
     for it in range(max_iter):
-        g, dg = _kl_gap(logt, y, p, target, buf)
+        g, dg = _kl_gap(logt, y, p, target)
         if g < 0:
             lo = logt
         if g > 0:
@@ -292,7 +324,7 @@ def _evar_root(y, p, target, t0, rtol, max_iter):
         mid = 0.5 * (lo + hi)
         if hi - lo <= rtol:
             break
-        g, _ = _kl_gap(mid, y, p, target, buf)
+        g, _ = _kl_gap(mid, y, p, target)
         if g < 0:
             lo = mid
         if g > 0:
@@ -302,32 +334,60 @@ def _evar_root(y, p, target, t0, rtol, max_iter):
     return math.exp(mid)
 
 
-@kernel(error_model="numpy")  # IEEE division, as numpy's
+@kernel(error_model="numpy")
 def evar_columns(vT, pT, eps, rtol, max_iter, hint, want_q):
-    r"""``(value, q, root)`` of :math:`\mathrm{EVaR}_\varepsilon` for each column of the atoms-first
-    ``vT``, ``pT`` (shape (K, n), trusted), ``0 < eps < 1``: the algorithm of :class:`ssprisk.EVaR`
-    (degenerate columns, values scaled into [-1, 0], the root in scaled units warm-started from
-    ``hint`` (shape (n,), NaN: none), then the objective by ``log1p``/``expm1`` for t < 1 and the
-    shifted log-sum-exp beyond). ``q`` has shape (K, n) with ``want_q``, (K, 0) otherwise; ``root``
-    is z* in the units of v (NaN on degenerate columns)."""
+    r""":math:`\mathrm{EVaR}_\varepsilon` of each column of the atoms-first ``vT``, ``pT``: its
+    value, worst-case distribution and root.
+
+    The algorithm of :class:`ssprisk.EVaR`. A column whose maximal atoms hold mass at least
+    :math:`\varepsilon`, or with one value, has the maximum as its value (the infimum is not
+    attained; :math:`q` is :math:`p` restricted to the maximal atoms). Otherwise the values are
+    scaled into :math:`y = (v - \max v) / R \in [-1, 0]`, :math:`R` the range, the root
+    :math:`t` of :func:`_evar_root` is found in those units (warm-started from ``hint``), and
+    the value is :math:`\max v + R\,(\log \mathbb E_p e^{t y} + \ln(1/\varepsilon)) / t`
+    (:func:`_log_mgf`).
+
+    Parameters
+    ----------
+    vT, pT : ndarray of float64, shape (K, n)
+        Values and probabilities (trusted: no NaN, columns of ``pT`` summing to 1).
+    eps : float in (0, 1)
+    rtol : float
+        The tolerance of the root in :math:`\log t`.
+    max_iter : int
+        Newton steps before bisection.
+    hint : ndarray of float64, shape (n,)
+        A root :math:`z^\star` in the units of ``v`` to start from (NaN: none).
+    want_q : bool
+
+    Returns
+    -------
+    value : ndarray of shape (n,)
+    q : ndarray of shape (K, n), or (K, 0) without ``want_q``
+        The worst case :math:`q \propto p\, e^{z^\star v}`.
+    root : ndarray of shape (n,)
+        :math:`z^\star = t / R` in the units of ``v`` (NaN on the columns without a root).
+    """
     K, N = vT.shape
     target, log_eps = -math.log(eps), math.log(eps)
     value, root = np.empty(N), np.full(N, np.nan)
     q = np.zeros((K, N if want_q else 0))
-    y, p, buf = np.empty(K), np.empty(K), np.empty(K)
+    y, p = np.empty(K), np.empty(K)
     for n in range(N):
         vmax, vmin = -np.inf, np.inf
         for k in range(K):
             if pT[k, n] > 0:
                 vmax, vmin = max(vmax, vT[k, n]), min(vmin, vT[k, n])
+        at_max = 0.0  # the mass of the maximal atoms
         for k in range(K):
-            buf[k] = pT[k, n] if pT[k, n] > 0 and vT[k, n] == vmax else 0.0  # p on the maximal atoms
-        at_max = pairwise_sum(buf, K)
+            if pT[k, n] > 0 and vT[k, n] == vmax:
+                at_max += pT[k, n]
         value[n] = vmax
-        if eps <= at_max or vmax == vmin:  # the infimum is not attained: the maximum, q on it
+        if eps <= at_max or vmax == vmin:
             if want_q:
                 for k in range(K):
-                    q[k, n] = buf[k] / max(at_max, 1e-300)
+                    if pT[k, n] > 0 and vT[k, n] == vmax:
+                        q[k, n] = pT[k, n] / max(at_max, 1e-300)
             continue
         r = vmax - vmin
         for k in range(K):
@@ -335,29 +395,37 @@ def evar_columns(vT, pT, eps, rtol, max_iter, hint, want_q):
             y[k] = (vT[k, n] - vmax) / r if pT[k, n] > 0 else -1.0
         t = _evar_root(y, p, target, hint[n] * r, rtol, max_iter)
         root[n] = t / r
-        value[n] = vmax + r * ((_log_mgf(t, y, p, buf) - log_eps) / t)
+        value[n] = vmax + r * ((_log_mgf(t, y, p) - log_eps) / t)
         if want_q:
+            Z = 0.0
             for k in range(K):
-                buf[k] = p[k] * math.exp(t * y[k])
-            Z = pairwise_sum(buf, K)
+                q[k, n] = p[k] * math.exp(t * y[k])
+                Z += q[k, n]
             for k in range(K):
-                q[k, n] = buf[k] / Z
+                q[k, n] /= Z
     return value, q, root
 
 
-@kernel(error_model="numpy")  # IEEE division, as numpy's
-def _log_mgf(t, y, p, buf):
-    """log E_p exp(t y) of one distribution (shape (K,)): log1p(E_p expm1(t y)) for t < 1 (full relative accuracy),
-    the log-sum-exp shifted by its maximum beyond (no underflow); ``buf``: scratch of shape (K,)."""
+@kernel(error_model="numpy")
+def _log_mgf(t, y, p):
+    r""":math:`\log \mathbb E_p e^{t y}` of one distribution (shape (K,), :math:`y \le 0`).
+
+    For :math:`t < 1`, :math:`\operatorname{log1p}(\sum_k p_k \operatorname{expm1}(t y_k))`,
+    accurate to a few ulps relative to the result however small it is; beyond, the log-sum-exp
+    shifted by its largest term, which cannot underflow to :math:`\log 0`.
+    """
     K = y.shape[0]
     if t < 1.0:
+        s = 0.0
         for k in range(K):
-            buf[k] = p[k] * math.expm1(t * y[k])
-        return math.log1p(pairwise_sum(buf, K))
+            s += p[k] * math.expm1(t * y[k])
+        return math.log1p(s)
     lmax = -np.inf
     for k in range(K):
         if p[k] > 0:
             lmax = max(lmax, math.log(p[k]) + t * y[k])
+    s = 0.0
     for k in range(K):
-        buf[k] = math.exp(math.log(p[k]) + t * y[k] - lmax) if p[k] > 0 else 0.0
-    return lmax + math.log(pairwise_sum(buf, K))
+        if p[k] > 0:
+            s += math.exp(math.log(p[k]) + t * y[k] - lmax)
+    return lmax + math.log(s)
