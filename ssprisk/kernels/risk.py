@@ -61,29 +61,26 @@ _BLOCK = 256
 
 
 @kernel()
-def _sorted_block(vT, pT, start, m, vs, ps, order, track):
+def _sorted_block(vT, pT, start, m, vs, ps):
     """Copy columns ``start .. start + m`` of the atoms-first ``vT``, ``pT`` (shape (K, n)) into
-    ``vs``, ``ps`` (shape (K, block)) and sort them with :func:`_network`; with ``track``,
-    ``order[k, i]`` is the original index of the atom at rank ``k`` of column ``i``."""
+    ``vs``, ``ps`` (shape (K, block)) and sort them with :func:`_network`."""
     K = vT.shape[0]
     for k in range(K):
         for i in range(m):
             vs[k, i] = vT[k, start + i]
             ps[k, i] = pT[k, start + i]
-            if track:
-                order[k, i] = k
-    _network(vs, ps, order, m, track)
+    _network(vs, ps, m)
 
 
 @kernel()
-def _network(vs, ps, order, m, track):
+def _network(vs, ps, m):
     """Sort the first ``m`` columns of ``vs`` (shape (K, block)) by decreasing value, in place,
-    with ``ps`` (and, with ``track``, ``order``) permuted alongside.
+    with ``ps`` permuted alongside.
 
     An odd-even transposition network: K rounds of compare-exchanges of neighbours, which sort
     any K values. A pair is exchanged only if the first value is strictly smaller, so equal
     values keep their order (the sort is stable). Each compare-exchange is a select across the
-    block, which vectorizes.
+    block, without branches, which vectorizes.
     """
     K = vs.shape[0]
     for r in range(K):
@@ -96,16 +93,12 @@ def _network(vs, ps, order, m, track):
                 vs[a + 1, i] = x if swap else y
                 ps[a, i] = py if swap else px
                 ps[a + 1, i] = px if swap else py
-                if track:
-                    ox, oy = order[a, i], order[a + 1, i]
-                    order[a, i] = oy if swap else ox
-                    order[a + 1, i] = ox if swap else oy
 
 
 @kernel()
 def _fill(vs, ps, m, eps, before, total, out, start):
     r"""``out[start + i]`` for ``i < m``: the CVaR of sorted column ``i`` of ``vs``, ``ps``,
-    :math:`rac{1}{arepsilon}\sum_k w_k v_k` with :math:`w_k = \max(0, \min(p_k, arepsilon -
+    :math:`\frac{1}{\varepsilon}\sum_k w_k v_k` with :math:`w_k = \max(0, \min(p_k, \varepsilon -
     P_{<k}))`, the running mass :math:`P_{<k}` in ``before`` and the sum in ``total`` (scratch
     of shape (block,))."""
     before[:m] = 0.0
@@ -135,11 +128,11 @@ def cvar_values(vT, pT, eps):
     """
     K, N = vT.shape
     out = np.empty(N)
-    vs, ps, order = np.empty((K, _BLOCK)), np.empty((K, _BLOCK)), np.empty((K, _BLOCK), np.int64)
+    vs, ps = np.empty((K, _BLOCK)), np.empty((K, _BLOCK))
     before, total = np.empty(_BLOCK), np.empty(_BLOCK)
     for start in range(0, N, _BLOCK):
         m = min(_BLOCK, N - start)
-        _sorted_block(vT, pT, start, m, vs, ps, order, False)
+        _sorted_block(vT, pT, start, m, vs, ps)
         _fill(vs, ps, m, eps, before, total, out, start)
     return out
 
@@ -169,7 +162,7 @@ def cvar_values_checked(v, p, eps, tol):
     """
     N, K = v.shape
     out = np.empty(N)
-    vs, ps, order = np.empty((K, _BLOCK)), np.empty((K, _BLOCK)), np.empty((K, 0), np.int64)
+    vs, ps = np.empty((K, _BLOCK)), np.empty((K, _BLOCK))
     before, total = np.empty(_BLOCK), np.empty(_BLOCK)
     if N == 0 or K == 0:
         return out, False
@@ -186,7 +179,7 @@ def cvar_values_checked(v, p, eps, tol):
                 mass += q
             if not abs(mass - 1.0) <= tol:
                 return out, False
-        _network(vs, ps, order, m, False)
+        _network(vs, ps, m)
         _fill(vs, ps, m, eps, before, total, out, start)
     return out, True
 
@@ -213,21 +206,27 @@ def cvar_worst_case(v, p, eps):
     N, K = v.shape
     value = np.empty(N)
     q = np.empty((N, K))
-    vs, ps, order = np.empty((K, _BLOCK)), np.empty((K, _BLOCK)), np.empty((K, _BLOCK), np.int64)
+    vs, ps, atom = np.empty((K, _BLOCK)), np.empty((K, _BLOCK)), np.empty((K, _BLOCK))
     before, total = np.empty(_BLOCK), np.empty(_BLOCK)
     for start in range(0, N, _BLOCK):
         m = min(_BLOCK, N - start)
-        _sorted_block(v.T, p.T, start, m, vs, ps, order, True)
+        for i in range(m):
+            for k in range(K):
+                vs[k, i], atom[k, i] = v[start + i, k], k
+        _network(vs, atom, m)  # the atoms' indices in sorted order (exact as floats)
         before[:m] = 0.0
         total[:m] = 0.0
         for k in range(K):
             for i in range(m):
-                w = max(0.0, min(ps[k, i], eps - before[i]))
+                pk = p[start + i, int(atom[k, i])]
+                w = max(0.0, min(pk, eps - before[i]))
                 total[i] += w * vs[k, i]
-                before[i] += ps[k, i]
-                q[start + i, order[k, i]] = w / eps
+                before[i] += pk
+                ps[k, i] = w / eps
         for i in range(m):
             value[start + i] = total[i] / eps
+            for k in range(K):
+                q[start + i, int(atom[k, i])] = ps[k, i]
     return value, q
 
 
