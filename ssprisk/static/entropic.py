@@ -163,7 +163,7 @@ def solve_erm(
             if np.array_equal(new, policy):
                 continue
         policy = new
-        V, factor = evaluate_exponential(model, policy, beta, np.where(np.isfinite(V), V, V_lo))
+        V, factor = evaluate_exponential(model, policy, beta, np.where(np.isfinite(V), V, V_lo), factor)
         evaluations += 1
     return _undecided(model, beta, V_lo, policy, evaluations, sweeps, decide)
 

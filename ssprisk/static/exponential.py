@@ -143,13 +143,31 @@ class EntropicModel:
         return out & within | seeds & within
 
 
+#: :func:`scipy.sparse.linalg.splu` options for :math:`I - \tilde M`: its pattern is symmetric (a
+#: grid's moves go both ways) and, for a policy that reaches the goal, it is a nonsingular M-matrix, whose
+#: diagonal pivots need no row exchange. A minimum-degree ordering of :math:`A + A^T` with the diagonal
+#: preferred (exchanged only when it is below a tenth of its column's largest entry) keeps the rows in
+#: place: fewer fill-ins than COLAMD with partial pivoting, and a factorization about 1.5 times faster.
+SPLU_OPTIONS = {"permc_spec": "MMD_AT_PLUS_A", "diag_pivot_thresh": 0.1, "options": {"SymmetricMode": True}}
+
+#: A policy's factorization serves another policy at the same :math:`\beta` that acts differently on at
+#: most this many states, by a Woodbury update (:class:`LowRank`): its cost is one solve per state changed,
+#: against a new factorization's ~20 solves on a grid of 10,000 states.
+LOW_RANK_MAX = 12
+
+#: The update's capacitance matrix is used only below this condition number (else a new factorization).
+LOW_RANK_COND = 1e8
+
+
 @dataclass(frozen=True)
 class Factor:
     r"""The sparse LU of :math:`I - \tilde M` for one policy on ``states``, rescaled at the values
     ``ref`` (on ``states``). By similarity it solves the system rescaled at any other values:
     :math:`\tilde M(V) = E^{-1} \tilde M(\text{ref}) E` with :math:`E = e^{\beta(V - \text{ref})}`,
     so one factorization serves a policy's refinements and the tilted horizons of its
-    certificates (:mod:`ssprisk.static.certificates`)."""
+    certificates (:mod:`ssprisk.static.certificates`). ``lu`` is a
+    :class:`scipy.sparse.linalg.SuperLU` or a :class:`LowRank` update of one (another policy's
+    factorization, corrected on the rows where the two policies differ)."""
 
     policy: np.ndarray
     states: np.ndarray
@@ -167,6 +185,74 @@ class Factor:
         E = np.exp(self.beta * (V[self.states] - self.ref))
         with np.errstate(all="ignore"):
             return self.lu.solve(E * rhs) / E
+
+
+class LowRank:
+    r"""The solve of :math:`A + U D` from the LU of :math:`A` (Woodbury): :math:`U` the unit columns
+    ``rows`` (k of them), :math:`D` of shape (k, n) the change of those rows. With :math:`Z = A^{-1} U`
+    and the capacitance :math:`C = I_k + D Z`, :math:`(A + UD)^{-1} b = y - Z C^{-1} D y`,
+    :math:`y = A^{-1} b`: one solve with :math:`A` and a k-by-k one per right side. ``cond`` is the
+    condition number of :math:`C` (``inf`` when singular): :math:`\det C = \det(A + UD)/\det A`.
+    ``policy`` is the policy whose system ``lu`` factors."""
+
+    def __init__(self, lu, rows: np.ndarray, D: np.ndarray, policy: np.ndarray):
+        import scipy.linalg as la  # on first use: import ssprisk stays fast
+
+        n, k = D.shape[1], rows.size
+        U = np.zeros((n, k), order="F")
+        U[rows, np.arange(k)] = 1.0
+        self.base, self.D, self.policy = lu, D, policy  # policy: the one lu factors
+        with np.errstate(all="ignore"):
+            self.Z = np.atleast_2d(lu.solve(U).reshape(n, k))
+            C = np.eye(k) + D @ self.Z
+        self.cond = float(np.linalg.cond(C)) if np.all(np.isfinite(C)) else np.inf
+        self._C = la.lu_factor(C, check_finite=False) if np.isfinite(self.cond) else None
+        self._solve_C = la.lu_solve
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        y = self.base.solve(b)
+        return y - self.Z @ self._solve_C(self._C, self.D @ y, check_finite=False)
+
+
+def _kernel_rows(model: EntropicModel, policy: np.ndarray, beta: float, ref: np.ndarray, rows: np.ndarray,
+                 st: np.ndarray):  # fmt: skip
+    r"""The rows ``rows`` (states) of :math:`\tilde M` at the values ``ref`` (shape (S,)), as a sparse
+    (k, n) matrix over the columns ``st`` (the states of the system, closed under ``policy``)."""
+    a = policy[rows]
+    succ, live, p = model.succ[rows, a], model.live[rows, a], model.p[rows, a]
+    to_goal = model.is_goal[succ]
+    x = beta * (model.cost[rows, a] + np.where(to_goal, 0.0, ref[succ]) - ref[rows, None])
+    with np.errstate(over="ignore"):
+        w = np.where(live, p * np.exp(x), 0.0)
+    local = np.full(model.is_goal.size, -1)
+    local[st] = np.arange(st.size)
+    keep = live & ~to_goal
+    r = np.broadcast_to(np.arange(rows.size)[:, None], succ.shape)
+    return sp.csr_array((w[keep], (r[keep], local[succ[keep]])), shape=(rows.size, st.size))
+
+
+def _update(model: EntropicModel, factor: Factor, policy: np.ndarray, beta: float, st: np.ndarray):
+    """``factor`` (another policy's on ``st``, at ``beta``) turned into ``policy``'s by a
+    :class:`LowRank` update, or None when the two differ on more than :data:`LOW_RANK_MAX` states,
+    at another beta, or the update is ill-conditioned."""
+    if factor is None or factor.beta != beta or not np.array_equal(factor.states, st):
+        return None
+    base = factor.lu.base if isinstance(factor.lu, LowRank) else factor.lu
+    factored = factor.lu.policy if isinstance(factor.lu, LowRank) else factor.policy
+    rows = st[factored[st] != policy[st]]
+    if rows.size == 0 or rows.size > LOW_RANK_MAX:
+        return None
+    ref = np.zeros(model.is_goal.size)
+    ref[st] = factor.ref
+    with np.errstate(all="ignore"):
+        D = (_kernel_rows(model, factored, beta, ref, rows, st) - _kernel_rows(model, policy, beta, ref, rows, st))
+    D = D.toarray()
+    if not np.all(np.isfinite(D)):
+        return None
+    lr = LowRank(base, np.searchsorted(st, rows), D, factored)
+    if not lr.cond < LOW_RANK_COND:
+        return None
+    return Factor(policy.copy(), st.copy(), factor.ref, float(beta), lr)
 
 
 def _system(
@@ -199,13 +285,24 @@ def _system(
 
 def _solve_scaled(model: EntropicModel, policy: np.ndarray, beta: float, V_ref: np.ndarray, st: np.ndarray, factor):
     """``(delta, factor)``: one rescaled solve (:func:`_system`), reusing ``factor`` when it is this
-    policy's on these states; ``(None, None)`` on overflow. A singular system (a closed class
-    without the goal) gives non-finite entries, which :func:`evaluate_exponential` marks bad."""
+    policy's on these states, or updating it (:func:`_update`) when it is another policy's at this
+    beta; ``(None, None)`` on overflow. A singular system (a closed class without the goal) gives
+    non-finite entries, which :func:`evaluate_exponential` marks bad; so that an update never hides
+    one, an updated solve that is not finite and above -1 everywhere is done again from a new
+    factorization."""
     import scipy.sparse.linalg as spla  # on first use: import ssprisk stays fast
 
     if factor is not None and factor.states.size == st.size and factor.covers(policy, st):
         sysm = _system(model, policy, beta, V_ref, st, rhs_only=True)
         return (None, None) if sysm is None else (factor.solve(V_ref, sysm[1]), factor)
+    updated = _update(model, factor, policy, beta, st)
+    if updated is not None:
+        sysm = _system(model, policy, beta, V_ref, st, rhs_only=True)
+        if sysm is None:
+            return None, None
+        delta = updated.solve(V_ref, sysm[1])
+        if np.all(np.isfinite(delta)) and np.all(delta > -1.0):
+            return delta, updated
     sysm = _system(model, policy, beta, V_ref, st)
     if sysm is None:
         return None, None
@@ -214,7 +311,7 @@ def _solve_scaled(model: EntropicModel, policy: np.ndarray, beta: float, V_ref: 
         warnings.simplefilter("ignore")
         with np.errstate(all="ignore"):
             try:
-                lu = spla.splu(A)
+                lu = spla.splu(A, **SPLU_OPTIONS)
             except RuntimeError:  # exactly singular: the plain solve says where (inf, nan)
                 return np.atleast_1d(spla.spsolve(A, rhs)), None
             return lu.solve(rhs), Factor(policy.copy(), st.copy(), V_ref[st].copy(), float(beta), lu)
@@ -229,9 +326,11 @@ def _policy_sweeps(model: EntropicModel, policy, beta: float, V: np.ndarray, st:
     return V
 
 
-def evaluate_exponential(model: EntropicModel, policy: np.ndarray, beta: float, V_ref: np.ndarray):
+def evaluate_exponential(model: EntropicModel, policy: np.ndarray, beta: float, V_ref: np.ndarray, factor=None):
     r"""``(V, factor)``: :math:`V^\pi` on X (``inf`` where the policy's :math:`E[e^{\beta C}]` is
-    infinite) and the :class:`Factor` of its last solve (None when there was none).
+    infinite) and the :class:`Factor` of its last solve (None when there was none). ``factor``: a
+    :class:`Factor` of another policy at this :math:`\beta` (the previous policy iteration step's),
+    updated rather than factorized anew when the policies differ on few states (:func:`_update`).
 
     One solve on all of X; a state is *bad* when its solution is not positive and finite or it
     cannot reach the goal, and so is every state the policy leads to a bad one. (A positive
@@ -245,7 +344,7 @@ def evaluate_exponential(model: EntropicModel, policy: np.ndarray, beta: float, 
     st = model.states
     V = np.where(np.isfinite(V_ref), V_ref, np.where(np.isfinite(model.J_E), model.J_E, 0.0))
     V = np.where(model.is_goal, 0.0, V)
-    first, factor = True, None
+    first = True
     for _ in range(4):
         delta, factor = _solve_scaled(model, policy, beta, V, st, factor)
         for _ in range(8):
