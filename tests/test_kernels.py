@@ -173,7 +173,7 @@ def entropic_rows(seed: int, K: int = 5):
 
 @pytest.mark.parametrize("beta", [1e-6, 0.05, 2.0])
 @pytest.mark.parametrize("K", [5, 9])
-def test_erm_q_values_equal_the_numpy_code(beta, K):
+def test_erm_q_values_match_the_numpy_code(beta, K):
     succ, p, cost, live, allowed, is_goal, V, st = entropic_rows(K, K)
     x = np.where(live[st], cost[st] + np.where(is_goal[succ[st]], 0.0, V[succ[st]]), -np.inf)
     top = np.max(x, axis=2)
@@ -185,16 +185,24 @@ def test_erm_q_values_equal_the_numpy_code(beta, K):
         w = np.where(live[st] & ok[..., None], p[st] * np.exp(beta * (x - np.where(ok, top, 0)[..., None])), 0)
         tilted = w / np.where(w.sum(axis=2, keepdims=True) > 0, w.sum(axis=2, keepdims=True), 1.0)
     Q, S_k, top_k, q_k = erm_q_values(st, succ, p, cost, live, allowed, is_goal, V, beta, True)
-    np.testing.assert_array_equal(Q, q)
+    # the kernel's sums run in another order than numpy's pairwise ones: equal to the round-off of K
+    # terms of one sign, (K - 1)u relative, and Q to a few ulps of its terms (the bound of q_values)
+    u = np.finfo(float).eps
+    np.testing.assert_array_equal(np.isinf(Q), np.isinf(q))
+    fin = np.isfinite(q)
+    np.testing.assert_allclose(Q[fin], q[fin], rtol=4 * K * u, atol=0)
     usable = allowed[st]  # S is only computed (and read) on the usable actions
-    np.testing.assert_array_equal(S_k[usable], S[usable])
+    np.testing.assert_allclose(S_k[usable], S[usable], rtol=K * u, atol=0)
     np.testing.assert_array_equal(top_k, top)
-    np.testing.assert_array_equal(q_k, tilted)
+    np.testing.assert_allclose(q_k, tilted, rtol=2 * K * u, atol=0)
+    if K < 8:  # numpy sums fewer than 8 terms in order: the same numbers
+        np.testing.assert_array_equal(Q, q)
+        np.testing.assert_array_equal(S_k[usable], S[usable])
     assert erm_q_values(st, succ, p, cost, live, allowed, is_goal, V, beta, False)[3].size == 0
 
 
 @pytest.mark.parametrize("beta", [0.01, 1.5])
-def test_log_min_step_equals_the_numpy_code(beta):
+def test_log_min_step_matches_the_numpy_code(beta):
     succ, p, cost, _, allowed, is_goal, V, st = entropic_rows(3)
     y = -np.random.default_rng(1).random(V.size) * 30
     y[is_goal] = -np.inf

@@ -37,7 +37,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from ssprisk.static.exponential import EntropicModel
+from ssprisk.static.exponential import EntropicModel, _update
 
 __all__ = ["certify_lower", "certify_upper", "infinite_certificate", "TIGHT", "DEFLATION_ROUNDS"]
 
@@ -78,9 +78,11 @@ def _horizon(model: EntropicModel, states, gap, q, err, mu: np.ndarray, factor=N
     r"""The tilted horizon of the policy ``mu`` (one action index per row of ``states``, closed
     under ``mu``): :math:`h = 1 + \tilde Q_\mu h`, and :math:`\eta` (with round-off) such that
     :math:`h \ge 1 + \tilde Q_\mu h - \eta`; ``(None, inf)`` when there is no positive solution.
-    ``factor`` (a :class:`~ssprisk.static.exponential.Factor` of this policy on a closed superset
+    ``factor`` (a :class:`~ssprisk.static.exponential.Factor` at this beta on a closed superset
     of ``states``, with the values ``V``) spares the factorization: :math:`\tilde Q_\mu` is the
-    evaluation's rescaled kernel at ``V``. The check of :math:`\eta` is computed either way."""
+    evaluation's rescaled kernel at ``V``, and a factor of a policy that differs from ``mu`` on few
+    states is updated (:func:`~ssprisk.static.exponential._update`). The check of :math:`\eta` is
+    computed either way."""
     import scipy.sparse.linalg as spla  # on first use: import ssprisk stays fast
 
     S = model.is_goal.size
@@ -89,7 +91,10 @@ def _horizon(model: EntropicModel, states, gap, q, err, mu: np.ndarray, factor=N
     qm = q[rows, mu] * R[:, None]
     succ = model.succ[states, mu]
     h = np.zeros(S)
-    if factor is not None and factor.covers(_as_policy(model, states, mu, factor.policy), states):
+    full = None if factor is None else _as_policy(model, states, mu, factor.policy)
+    if factor is not None and not factor.covers(full, states):
+        factor = _update(model, factor, full, factor.beta, factor.states)  # None: too many changes
+    if factor is not None:
         h[factor.states] = factor.solve(V, np.ones(factor.states.size))
     else:
         local = np.full(S, -1)
@@ -115,13 +120,28 @@ def _as_policy(model: EntropicModel, states, mu, base: np.ndarray) -> np.ndarray
     return out
 
 
-def certify_upper(model: EntropicModel, V: np.ndarray, beta: float, policy: np.ndarray, factor=None) -> float:
+def _tilted(model: EntropicModel, V: np.ndarray, beta: float, st: np.ndarray, tilt):
+    """:meth:`~ssprisk.static.exponential.EntropicModel.tilted` on the rows ``st``, taken from ``tilt``
+    (``(states, gap, q, err)`` at the same ``V`` and ``beta`` on sorted ``states`` that hold ``st``)
+    when given: each row depends on its own state only, so the rows are the same numbers."""
+    if tilt is None:
+        return model.tilted(V, beta, st)
+    states, gap, q, err = tilt
+    i = np.searchsorted(states, st)
+    if not (i.size == 0 or (i[-1] < states.size and np.array_equal(states[i], st))):
+        raise ValueError("tilt: its states do not hold the rows asked for")
+    return gap[i], q[i], err[i]
+
+
+def certify_upper(model: EntropicModel, V: np.ndarray, beta: float, policy: np.ndarray, factor=None, tilt=None
+                  ) -> float:  # fmt: skip
     """A certified upper bound on :math:`\\mathrm{ERM}_\\beta` of ``policy`` from the start, from its
-    values ``V`` (``inf``: none). See the module."""
+    values ``V`` (``inf``: none). ``tilt``: the tilted kernels at ``V`` (:func:`_tilted`), if already
+    computed. See the module."""
     st = np.flatnonzero(model.reach(policy))
     if not np.all(np.isfinite(V[st])):
         return np.inf
-    gap, q, err = model.tilted(V, beta, st)
+    gap, q, err = _tilted(model, V, beta, st, tilt)
     mu = policy[st]
     h, eta = _horizon(model, st, gap, q, err, mu, factor, V)
     if h is None or not eta < 1.0:
@@ -152,18 +172,19 @@ def _max_horizon(model: EntropicModel, states, gap, q, err, tight, mu: np.ndarra
 
 def _expected_all(model: EntropicModel, q: np.ndarray, h: np.ndarray, states: np.ndarray) -> np.ndarray:
     # E_q[h] per pair, h = 0 on the goal
-    hs = np.where(model.is_goal[model.succ[states]], 0.0, h[model.succ[states]])
-    return np.sum(q * hs, axis=2)
+    from ssprisk.kernels.entropic import expected_over_atoms  # compiled: loads numba on first use
+
+    return expected_over_atoms(states, model.succ, model.is_goal, q, h)
 
 
-def certify_lower(
-    model: EntropicModel, V: np.ndarray, beta: float, policy: np.ndarray, *, single: bool = False, factor=None
-) -> float:
+def certify_lower(model: EntropicModel, V: np.ndarray, beta: float, policy: np.ndarray, *, single: bool = False,
+                  factor=None, tilt=None) -> float:  # fmt: skip
     """A certified lower bound on :math:`\\mathrm{ERM}^*_\\beta(s_0)` (``single``: on ``policy``'s
     own) from values ``V``, finite on the states the bound needs (``-inf``: none). ``V = inf``
-    marks states proved infinite (the caller's duty). See the module."""
+    marks states proved infinite (the caller's duty). ``tilt``: the tilted kernels at ``V``
+    (:func:`_tilted`), if already computed. See the module."""
     st = np.flatnonzero(model.reach(policy)) if single else model.states[np.isfinite(V[model.states])]
-    gap, q, err = model.tilted(V, beta, st)
+    gap, q, err = _tilted(model, V, beta, st, tilt)
     rows = np.arange(st.size)
     mu = policy[st]
     consider = np.zeros(gap.shape, bool)  # the actions T (or T_pi) minimizes over
@@ -269,17 +290,23 @@ def _power_certificate(model: EntropicModel, beta: float, y0, allowed, excluded,
 
 
 def _prune(model: EntropicModel, y: np.ndarray, beta: float, allowed: np.ndarray, logp: np.ndarray) -> np.ndarray:
+    """The largest set of the states where ``y`` is finite on which :math:`x = e^y` (0 elsewhere)
+    grows by :math:`\\lambda` under every allowed action
+    (:func:`~ssprisk.kernels.entropic.prune_growth`): the candidate certificate, or an empty set."""
+    from ssprisk.kernels.entropic import prune_growth  # compiled: loads numba on first use
+
     keep = np.isfinite(y) & ~model.is_goal
     log_lambda = 1e-9  # far above the round-off of one log-sum-exp
-    while keep.any():
-        yk = np.where(keep, y, -np.inf)
-        z = _log_step(model, yk, beta, allowed, logp)
-        with np.errstate(invalid="ignore"):
-            ok = keep & (z - yk >= log_lambda)
-        if ok.sum() == keep.sum():
-            return keep
-        keep = ok
-    return keep
+    st = model.states
+    # the predecessors of each state over the allowed actions of the rows, as a CSR list
+    edge = allowed[st][:, :, None] & np.ones(model.succ.shape[2], bool)
+    src = np.broadcast_to(st[:, None, None], edge.shape)[edge]
+    dst = model.succ[st][edge]
+    order = np.argsort(dst, kind="stable")
+    ptr = np.zeros(y.size + 1, np.int64)
+    np.add.at(ptr, dst + 1, 1)
+    return prune_growth(st, model.succ, logp, model.cost, model.is_goal, np.asarray(y, float), float(beta), allowed,
+                        keep, log_lambda, np.cumsum(ptr), src[order].astype(np.int64))  # fmt: skip
 
 
 def _closure(model: EntropicModel, cert: np.ndarray, allowed: np.ndarray) -> np.ndarray:

@@ -173,15 +173,19 @@ def _bracket(model, beta, V, V_lo, policy, tol, *, single: bool, factor=None):
     states the final policy leaves infinite must be proved infinite (else the lower bound falls
     back to :math:`J_{\mathbb E}`, below every ERM)."""
     v0 = float(V[model.start])
-    hi = certify_upper(model, V, beta, policy, factor)
+    st = model.states
+    # with V finite on X, both bounds read the tilted kernels at V: computed once, on X
+    tilt = (st, *model.tilted(V, beta, st)) if np.all(np.isfinite(V[st])) else None
+    hi = certify_upper(model, V, beta, policy, factor, tilt)
     if single:
-        lo = certify_lower(model, V, beta, policy, single=True, factor=factor)
+        lo = certify_lower(model, V, beta, policy, single=True, factor=factor, tilt=tilt)
     else:
         bad = np.zeros(V.size, bool)
-        bad[model.states] = ~np.isfinite(V[model.states])
+        bad[st] = ~np.isfinite(V[st])
         proved = infinite_certificate(model, beta, beta * V_lo, wanted=bad) if bad.any() else bad
         L = np.where(proved, np.inf, np.where(np.isfinite(V), V, V_lo))
-        lo = certify_lower(model, L, beta, policy, factor=factor) if not (bad & ~proved).any() else -np.inf
+        same = tilt if np.array_equal(L, V) else None  # the kernels at V are those at L
+        lo = certify_lower(model, L, beta, policy, factor=factor, tilt=same) if not (bad & ~proved).any() else -np.inf
         lo = max(lo, float(model.J_E[model.start]) * (1 - 1e-12))
     err = relative_error(v0, lo, hi, model.cost_floor)
     return lo, hi, v0, OPTIMAL if err <= tol else OPTIMAL_INACCURATE

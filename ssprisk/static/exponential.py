@@ -151,9 +151,9 @@ class EntropicModel:
 SPLU_OPTIONS = {"permc_spec": "MMD_AT_PLUS_A", "diag_pivot_thresh": 0.1, "options": {"SymmetricMode": True}}
 
 #: A policy's factorization serves another policy at the same :math:`\beta` that acts differently on at
-#: most this many states, by a Woodbury update (:class:`LowRank`): its cost is one solve per state changed,
-#: against a new factorization's ~20 solves on a grid of 10,000 states.
-LOW_RANK_MAX = 12
+#: most this many states, by a Woodbury update (:class:`LowRank`): its cost is one solve per state changed
+#: (0.3 ms each in a batch, on a grid of 10,000 states), against 16 ms for a new factorization.
+LOW_RANK_MAX = 32
 
 #: The update's capacitance matrix is used only below this condition number (else a new factorization).
 LOW_RANK_COND = 1e8
@@ -190,12 +190,12 @@ class Factor:
 class LowRank:
     r"""The solve of :math:`A + U D` from the LU of :math:`A` (Woodbury): :math:`U` the unit columns
     ``rows`` (k of them), :math:`D` of shape (k, n) the change of those rows. With :math:`Z = A^{-1} U`
-    and the capacitance :math:`C = I_k + D Z`, :math:`(A + UD)^{-1} b = y - Z C^{-1} D y`,
+    and the capacitance :math:`C = I_k + D Z` (``D`` sparse), :math:`(A + UD)^{-1} b = y - Z C^{-1} D y`,
     :math:`y = A^{-1} b`: one solve with :math:`A` and a k-by-k one per right side. ``cond`` is the
     condition number of :math:`C` (``inf`` when singular): :math:`\det C = \det(A + UD)/\det A`.
     ``policy`` is the policy whose system ``lu`` factors."""
 
-    def __init__(self, lu, rows: np.ndarray, D: np.ndarray, policy: np.ndarray):
+    def __init__(self, lu, rows: np.ndarray, D, policy: np.ndarray):
         import scipy.linalg as la  # on first use: import ssprisk stays fast
 
         n, k = D.shape[1], rows.size
@@ -245,9 +245,8 @@ def _update(model: EntropicModel, factor: Factor, policy: np.ndarray, beta: floa
     ref = np.zeros(model.is_goal.size)
     ref[st] = factor.ref
     with np.errstate(all="ignore"):
-        D = (_kernel_rows(model, factored, beta, ref, rows, st) - _kernel_rows(model, policy, beta, ref, rows, st))
-    D = D.toarray()
-    if not np.all(np.isfinite(D)):
+        D = _kernel_rows(model, factored, beta, ref, rows, st) - _kernel_rows(model, policy, beta, ref, rows, st)
+    if not np.all(np.isfinite(D.data)):
         return None
     lr = LowRank(base, np.searchsorted(st, rows), D, factored)
     if not lr.cond < LOW_RANK_COND:
@@ -264,17 +263,16 @@ def _system(
     \beta(c_k + V_\text{ref}(s'_k) - V_\text{ref}(s))`. The right side, the reference's residual, is
     computed with ``expm1``, so :math:`\delta` is accurate relative to its own size. Returns
     ``(I - M~, rhs)`` (``rhs_only``: ``(None, rhs)``), or None when the rescaled kernel overflows."""
+    from ssprisk.kernels.entropic import policy_system  # compiled: loads numba on first use
+
     a = policy[st]
-    succ, live, p = model.succ[st, a], model.live[st, a], model.p[st, a]
-    to_goal = model.is_goal[succ]
-    x = beta * (model.cost[st, a] + np.where(to_goal, 0.0, V_ref[succ]) - V_ref[st, None])
-    with np.errstate(over="ignore"):
-        rhs = np.sum(np.where(live, p * np.expm1(x), 0.0), axis=1)
-        w = None if rhs_only else np.where(live, p * np.exp(x), 0.0)
-    if not np.all(np.isfinite(rhs)) or (w is not None and not np.all(np.isfinite(w))):
+    rhs, w = policy_system(st, a, model.succ, model.p, model.cost, model.live, model.is_goal, V_ref, beta, not rhs_only)
+    if not np.all(np.isfinite(rhs)) or not np.all(np.isfinite(w)):
         return None
     if rhs_only:
         return None, rhs
+    succ, live = model.succ[st, a], model.live[st, a]
+    to_goal = model.is_goal[succ]
     local = np.full(model.is_goal.size, -1)
     local[st] = np.arange(st.size)
     keep = live & ~to_goal
