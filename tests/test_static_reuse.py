@@ -193,3 +193,38 @@ def test_the_system_overflow_is_reported(rover):
     V = np.zeros(model.is_goal.size)
     V[model.states] = -1e6  # far below the answer: the rescaled kernel overflows
     assert _system(model, policy0, 1.0, V, model.states) is None
+
+
+def backward_by_csgraph(model, policy, within, seeds):
+    """The breadth-first search of scipy's csgraph on the reversed policy graph, from a hub that
+    points to every seed (ssprisk before the kernel)."""
+    import scipy.sparse.csgraph as csgraph
+
+    S = model.is_goal.size
+    st = np.flatnonzero(within)
+    succ, live = model.succ[st, policy[st]], model.live[st, policy[st]]
+    rows = np.repeat(st, succ.shape[1]).reshape(succ.shape)
+    hub = np.flatnonzero(seeds)
+    head = np.concatenate([rows[live], hub])
+    tail = np.concatenate([succ[live], np.full(hub.size, S)])
+    rev = sp.csr_array((np.ones(head.size), (tail, head)), shape=(S + 1, S + 1))
+    order = csgraph.breadth_first_order(rev, S, directed=True, return_predecessors=False)
+    out = np.zeros(S, bool)
+    out[order[order < S]] = True
+    return out & within | seeds & within
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_backward_is_the_csgraph_search(seed):
+    succ, _, _, live, _, is_goal, _, _ = entropic_rows(seed, 3)
+    rng = np.random.default_rng(seed)
+    S = succ.shape[0]
+    model = SimpleNamespace(succ=succ, live=live, is_goal=is_goal)
+    policy = rng.integers(0, succ.shape[1], S)
+    within = ~is_goal & (rng.random(S) < 0.9)
+    sizes = []
+    for seeds in (is_goal.copy(), rng.random(S) < 0.05, np.zeros(S, bool)):
+        got = EntropicModel.backward(model, policy, within, seeds)
+        np.testing.assert_array_equal(got, backward_by_csgraph(model, policy, within, seeds))
+        sizes.append(int(got.sum()))
+    assert sizes[0] > 0 and sizes[2] == 0

@@ -13,7 +13,8 @@ Operators of :mod:`ssprisk.static.exponential` and :mod:`ssprisk.static.certific
   log-sum-exp shifted by the row's maximum (:func:`log_min_step`), and the pruning of its
   candidate to the largest set on which the step grows by :math:`\lambda` (:func:`prune_growth`);
 * the expectations :math:`E_{q_a}[h]` of a horizon under the tilted distributions
-  (:func:`expected_over_atoms`).
+  (:func:`expected_over_atoms`), and the states from which a policy's graph reaches a set
+  (:func:`reaching`).
 
 Sums over the atoms are plain running sums, each term of one sign: their relative error is at most
 :math:`(K - 1)u`, which the error bounds of the callers count. ``exp``, ``expm1``, ``log`` and
@@ -29,7 +30,7 @@ import numpy as np
 
 from ._jit import kernel
 
-__all__ = ["erm_q_values", "expected_over_atoms", "log_min_step", "policy_system", "prune_growth"]
+__all__ = ["erm_q_values", "expected_over_atoms", "log_min_step", "policy_system", "prune_growth", "reaching"]
 
 
 @kernel()
@@ -199,3 +200,40 @@ def expected_over_atoms(st, succ, is_goal, q, h):
                 total += q[i, a, k] * (0.0 if is_goal[t] else h[t])
             E[i, a] = total
     return E
+
+
+@kernel()
+def reaching(S, rows, succ, live, seeds):
+    r"""The states (bool, shape (S,)) from which the edges :math:`\text{rows}[i] \to
+    \text{succ}[i, k]` (where ``live``) lead to a ``seeds`` state, the seeds included: a search
+    from the seeds along the reversed edges, each edge followed once."""
+    n, K = succ.shape
+    start = np.zeros(S + 1, np.int64)  # the reversed edges into each state, as a CSR list
+    for i in range(n):
+        for k in range(K):
+            if live[i, k]:
+                start[succ[i, k] + 1] += 1
+    for t in range(S):
+        start[t + 1] += start[t]
+    fill = start[:S].copy()
+    pred = np.empty(start[S], np.int64)
+    for i in range(n):
+        for k in range(K):
+            if live[i, k]:
+                t = succ[i, k]
+                pred[fill[t]] = rows[i]
+                fill[t] += 1
+    out = seeds.copy()
+    stack = np.flatnonzero(seeds).astype(np.int64)
+    stack = np.concatenate((stack, np.empty(S, np.int64)))
+    top = int(seeds.sum())
+    while top > 0:
+        top -= 1
+        t = stack[top]
+        for j in range(start[t], start[t + 1]):
+            s = pred[j]
+            if not out[s]:
+                out[s] = True
+                stack[top] = s
+                top += 1
+    return out

@@ -127,6 +127,8 @@ def _tilted(model: EntropicModel, V: np.ndarray, beta: float, st: np.ndarray, ti
     if tilt is None:
         return model.tilted(V, beta, st)
     states, gap, q, err = tilt
+    if np.array_equal(states, st):
+        return gap, q, err
     i = np.searchsorted(states, st)
     if not (i.size == 0 or (i[-1] < states.size and np.array_equal(states[i], st))):
         raise ValueError("tilt: its states do not hold the rows asked for")

@@ -126,21 +126,13 @@ class EntropicModel:
 
     def backward(self, policy: np.ndarray, within: np.ndarray, seeds: np.ndarray) -> np.ndarray:
         """The states of ``within`` (bool, shape (S,)) from which ``policy`` reaches ``seeds`` (bool)
-        with positive probability, by one breadth-first search of the reversed policy graph."""
-        import scipy.sparse.csgraph as csgraph  # on first use: import ssprisk stays fast
+        with positive probability, by one search of the reversed policy graph
+        (:func:`~ssprisk.kernels.entropic.reaching`)."""
+        from ssprisk.kernels.entropic import reaching  # compiled: loads numba on first use
 
-        S = self.is_goal.size
         st = np.flatnonzero(within)
         succ, live = self.succ[st, policy[st]], self.live[st, policy[st]]
-        rows = np.repeat(st, succ.shape[1]).reshape(succ.shape)
-        hub = np.flatnonzero(seeds)  # a virtual node S points to every seed in the reversed graph
-        head = np.concatenate([rows[live], hub])
-        tail = np.concatenate([succ[live], np.full(hub.size, S)])
-        rev = sp.csr_array((np.ones(head.size), (tail, head)), shape=(S + 1, S + 1))
-        order = csgraph.breadth_first_order(rev, S, directed=True, return_predecessors=False)
-        out = np.zeros(S, bool)
-        out[order[order < S]] = True
-        return out & within | seeds & within
+        return reaching(self.is_goal.size, st, succ, live, np.asarray(seeds, bool)) & within
 
 
 #: :func:`scipy.sparse.linalg.splu` options for :math:`I - \tilde M`: its pattern is symmetric (a
@@ -177,8 +169,8 @@ class Factor:
 
     def covers(self, policy: np.ndarray, states: np.ndarray) -> bool:
         """Whether ``states`` lie in the factor's and ``policy`` acts there as the factor's does."""
-        inside = np.isin(states, self.states)
-        return bool(inside.all()) and np.array_equal(self.policy[self.states], policy[self.states])
+        inside = np.array_equal(states, self.states) or bool(np.isin(states, self.states).all())
+        return inside and np.array_equal(self.policy[self.states], policy[self.states])
 
     def solve(self, V: np.ndarray, rhs: np.ndarray) -> np.ndarray:
         r""":math:`x` on ``states`` with :math:`(I - \tilde M(V))\, x = \text{rhs}`."""
