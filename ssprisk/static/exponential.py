@@ -135,16 +135,9 @@ class EntropicModel:
         return reaching(self.is_goal.size, st, succ, live, np.asarray(seeds, bool)) & within
 
 
-#: :func:`scipy.sparse.linalg.splu` options for :math:`I - \tilde M`: its pattern is symmetric (a
-#: grid's moves go both ways) and, for a policy that reaches the goal, it is a nonsingular M-matrix, whose
-#: diagonal pivots need no row exchange. A minimum-degree ordering of :math:`A + A^T` with the diagonal
-#: preferred (exchanged only when it is below a tenth of its column's largest entry) keeps the rows in
-#: place: fewer fill-ins than COLAMD with partial pivoting, and a factorization about 1.5 times faster.
-SPLU_OPTIONS = {"permc_spec": "MMD_AT_PLUS_A", "diag_pivot_thresh": 0.1, "options": {"SymmetricMode": True}}
-
 #: A policy's factorization serves another policy at the same :math:`\beta` that acts differently on at
 #: most this many states, by a Woodbury update (:class:`LowRank`): its cost is one solve per state changed
-#: (0.3 ms each in a batch, on a grid of 10,000 states), against 16 ms for a new factorization.
+#: (0.3 ms each in a batch, on a grid of 10,000 states), against 20 ms for a new factorization.
 LOW_RANK_MAX = 32
 
 #: The update's capacitance matrix is used only below this condition number (else a new factorization).
@@ -301,7 +294,7 @@ def _solve_scaled(model: EntropicModel, policy: np.ndarray, beta: float, V_ref: 
         warnings.simplefilter("ignore")
         with np.errstate(all="ignore"):
             try:
-                lu = spla.splu(A, **SPLU_OPTIONS)
+                lu = spla.splu(A)
             except RuntimeError:  # exactly singular: the plain solve says where (inf, nan)
                 return np.atleast_1d(spla.spsolve(A, rhs)), None
             return lu.solve(rhs), Factor(policy.copy(), st.copy(), V_ref[st].copy(), float(beta), lu)
