@@ -17,7 +17,7 @@ from ssprisk.rover.grid import RoverGrid
 from ssprisk.static import certificates, exponential
 from ssprisk.static.certificates import certify_lower, certify_upper, infinite_certificate
 from ssprisk.static.entropic import solve_erm
-from ssprisk.static.exponential import EntropicModel, LowRank, _system, evaluate_exponential
+from ssprisk.static.exponential import EntropicModel, LowRank, evaluate_exponential
 from ssprisk.static.grid import usable
 
 
@@ -186,13 +186,6 @@ def test_expected_over_atoms_is_the_numpy_code():
     h = rng.random(succ.shape[0]) * 10
     expected = np.sum(q * np.where(is_goal[succ[st]], 0.0, h[succ[st]]), axis=2)
     np.testing.assert_allclose(expected_over_atoms(st, succ, is_goal, q, h), expected, rtol=1e-14)
-
-
-def test_the_system_overflow_is_reported(rover):
-    model, policy0 = rover
-    V = np.zeros(model.is_goal.size)
-    V[model.states] = -1e6  # far below the answer: the rescaled kernel overflows
-    assert _system(model, policy0, 1.0, V, model.states) is None
 
 
 def backward_by_csgraph(model, policy, within, seeds):

@@ -37,7 +37,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from ssprisk.static.exponential import EntropicModel, _update
+from ssprisk.static.exponential import EntropicModel, update_factor
 
 __all__ = ["certify_lower", "certify_upper", "infinite_certificate", "TIGHT", "DEFLATION_ROUNDS"]
 
@@ -81,7 +81,7 @@ def _horizon(model: EntropicModel, states, gap, q, err, mu: np.ndarray, factor=N
     ``factor`` (a :class:`~ssprisk.static.exponential.Factor` at this beta on a closed superset
     of ``states``, with the values ``V``) spares the factorization: :math:`\tilde Q_\mu` is the
     evaluation's rescaled kernel at ``V``, and a factor of a policy that differs from ``mu`` on few
-    states is updated (:func:`~ssprisk.static.exponential._update`). The check of :math:`\eta` is
+    states is updated (:func:`~ssprisk.static.exponential.update_factor`). The check of :math:`\eta` is
     computed either way."""
     import scipy.sparse.linalg as spla  # on first use: import ssprisk stays fast
 
@@ -93,7 +93,7 @@ def _horizon(model: EntropicModel, states, gap, q, err, mu: np.ndarray, factor=N
     h = np.zeros(S)
     full = None if factor is None else _as_policy(model, states, mu, factor.policy)
     if factor is not None and not factor.covers(full, states):
-        factor = _update(model, factor, full, factor.beta, factor.states)  # None: too many changes
+        factor = update_factor(model, factor, full, factor.beta, factor.states)  # None: too many changes
     if factor is not None:
         h[factor.states] = factor.solve(V, np.ones(factor.states.size))
     else:

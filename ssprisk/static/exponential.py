@@ -27,7 +27,7 @@ from ssprisk.model.mdp import SSP
 from ssprisk.operators.graph import visited
 from ssprisk.static.grid import cost_floor, step_costs
 
-__all__ = ["EntropicModel", "Factor", "evaluate_exponential"]
+__all__ = ["EntropicModel", "Factor", "LowRank", "evaluate_exponential", "update_factor"]
 
 
 @dataclass(frozen=True)
@@ -181,22 +181,18 @@ class LowRank:
     ``policy`` is the policy whose system ``lu`` factors."""
 
     def __init__(self, lu, rows: np.ndarray, D, policy: np.ndarray):
-        import scipy.linalg as la  # on first use: import ssprisk stays fast
-
         n, k = D.shape[1], rows.size
         U = np.zeros((n, k), order="F")
         U[rows, np.arange(k)] = 1.0
         self.base, self.D, self.policy = lu, D, policy  # policy: the one lu factors
         with np.errstate(all="ignore"):
             self.Z = np.atleast_2d(lu.solve(U).reshape(n, k))
-            C = np.eye(k) + D @ self.Z
-        self.cond = float(np.linalg.cond(C)) if np.all(np.isfinite(C)) else np.inf
-        self._C = la.lu_factor(C, check_finite=False) if np.isfinite(self.cond) else None
-        self._solve_C = la.lu_solve
+            self.C = np.eye(k) + D @ self.Z
+        self.cond = float(np.linalg.cond(self.C)) if np.all(np.isfinite(self.C)) else np.inf
 
     def solve(self, b: np.ndarray) -> np.ndarray:
         y = self.base.solve(b)
-        return y - self.Z @ self._solve_C(self._C, self.D @ y, check_finite=False)
+        return y - self.Z @ np.linalg.solve(self.C, self.D @ y)
 
 
 def _kernel_rows(model: EntropicModel, policy: np.ndarray, beta: float, ref: np.ndarray, rows: np.ndarray,
@@ -216,7 +212,7 @@ def _kernel_rows(model: EntropicModel, policy: np.ndarray, beta: float, ref: np.
     return sp.csr_array((w[keep], (r[keep], local[succ[keep]])), shape=(rows.size, st.size))
 
 
-def _update(model: EntropicModel, factor: Factor, policy: np.ndarray, beta: float, st: np.ndarray):
+def update_factor(model: EntropicModel, factor: Factor, policy: np.ndarray, beta: float, st: np.ndarray):
     """``factor`` (another policy's on ``st``, at ``beta``) turned into ``policy``'s by a
     :class:`LowRank` update, or None when the two differ on more than :data:`LOW_RANK_MAX` states,
     at another beta, or the update is ill-conditioned."""
@@ -268,7 +264,7 @@ def _system(
 
 def _solve_scaled(model: EntropicModel, policy: np.ndarray, beta: float, V_ref: np.ndarray, st: np.ndarray, factor):
     """``(delta, factor)``: one rescaled solve (:func:`_system`), reusing ``factor`` when it is this
-    policy's on these states, or updating it (:func:`_update`) when it is another policy's at this
+    policy's on these states, or updating it (:func:`update_factor`) when it is another policy's at this
     beta; ``(None, None)`` on overflow. A singular system (a closed class without the goal) gives
     non-finite entries, which :func:`evaluate_exponential` marks bad; so that an update never hides
     one, an updated solve that is not finite and above -1 everywhere is done again from a new
@@ -278,7 +274,7 @@ def _solve_scaled(model: EntropicModel, policy: np.ndarray, beta: float, V_ref: 
     if factor is not None and factor.states.size == st.size and factor.covers(policy, st):
         sysm = _system(model, policy, beta, V_ref, st, rhs_only=True)
         return (None, None) if sysm is None else (factor.solve(V_ref, sysm[1]), factor)
-    updated = _update(model, factor, policy, beta, st)
+    updated = update_factor(model, factor, policy, beta, st)
     if updated is not None:
         sysm = _system(model, policy, beta, V_ref, st, rhs_only=True)
         if sysm is None:
@@ -313,7 +309,7 @@ def evaluate_exponential(model: EntropicModel, policy: np.ndarray, beta: float, 
     r"""``(V, factor)``: :math:`V^\pi` on X (``inf`` where the policy's :math:`E[e^{\beta C}]` is
     infinite) and the :class:`Factor` of its last solve (None when there was none). ``factor``: a
     :class:`Factor` of another policy at this :math:`\beta` (the previous policy iteration step's),
-    updated rather than factorized anew when the policies differ on few states (:func:`_update`).
+    updated rather than factorized anew when the policies differ on few states (:func:`update_factor`).
 
     One solve on all of X; a state is *bad* when its solution is not positive and finite or it
     cannot reach the goal, and so is every state the policy leads to a bad one. (A positive
