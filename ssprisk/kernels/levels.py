@@ -17,8 +17,6 @@ policy's rows: each target cell adds its incoming flows, states in increasing or
 their order; the flows are nonnegative, so each cell is within :math:`n u` of its exact value
 relative to it, :math:`n` the number of flows it receives.
 
-:func:`pairwise_sum` is numpy's ``add.reduce`` order of a short vector, for the kernels of
-:mod:`ssprisk.kernels.entropic`.
 """
 
 from __future__ import annotations
@@ -28,42 +26,13 @@ from numba import types
 
 from ._jit import kernel
 
-__all__ = ["pairwise_sum", "level_step", "push_mass", "free_step_mass"]
+__all__ = ["level_step", "push_mass", "free_step_mass"]
 
 _F1 = types.Array(types.float64, 1, "A", readonly=True)
 _F3 = types.Array(types.float64, 3, "A", readonly=True)
 _I3 = types.Array(types.int64, 3, "A", readonly=True)
 _B2 = types.Array(types.boolean, 2, "A", readonly=True)
 _STEP = types.Tuple((types.float64[::1], types.int64[::1]))(_F1, _I3, _F3, _B2, types.float64, types.boolean)
-
-
-@kernel()
-def pairwise_sum(x, n):
-    """The sum of ``x[:n]`` in the order of numpy's ``add.reduce`` along a contiguous axis for
-    ``n < 128`` (sequential below 8 terms, else 8 interleaved accumulators, then the remainder);
-    sequential from ``n = 128`` on."""
-    if n < 8 or n >= 128:
-        res = 0.0
-        for i in range(n):
-            res += x[i]
-        return res
-    r0, r1, r2, r3, r4, r5, r6, r7 = x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7]
-    i = 8
-    while i < n - n % 8:
-        r0 += x[i]
-        r1 += x[i + 1]
-        r2 += x[i + 2]
-        r3 += x[i + 3]
-        r4 += x[i + 4]
-        r5 += x[i + 5]
-        r6 += x[i + 6]
-        r7 += x[i + 7]
-        i += 8
-    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-    while i < n:
-        res += x[i]
-        i += 1
-    return res
 
 
 @kernel(_STEP)
