@@ -78,7 +78,7 @@ models (one of them; default: a rover grid):
 
 objectives (--objective):
   nested (default)    the paper's nested risk of the cost to go: --risk e, cvar:EPS, evar:EPS, max or
-                      msd:KAPPA, solved by --method newton, pi, vi or dcp
+                      msd:KAPPA, solved by --method auto, topological, newton, pi, vi or dcp
   static              the risk of the total cost, minimized over policies that act on the cost paid
                       so far: --risk e, var:EPS, cvar:EPS, erm:BETA or evar:EPS; --cost-scale sets the
                       cost grid of E, VaR and CVaR
@@ -106,7 +106,7 @@ SOURCE_OPTIONS = {
 OBJECTIVE_OPTIONS = {"nested": ("method",), "static": ("cost_scale",),
                      "constrained": ("method", "cost_scale", "constraint")}  # fmt: skip
 #: The values of ``--method`` of each objective (the first is its default).
-METHODS = {"nested": ("newton", "pi", "vi", "dcp"), "constrained": ("auto", "lagrangian", "lp")}
+METHODS = {"nested": ("auto", "topological", "newton", "pi", "vi", "dcp"), "constrained": ("auto", "lagrangian", "lp")}
 #: The defaults of the source options (the others' default, None, means "none" or "the model's").
 DEFAULTS = {"grid": (10, 10), "slip": 0.1, "slip_model": "uniform", "obstacle_mode": "passable", "target": "goal",
             "const": (), "goal": (), "gym_arg": (), "failure_cost": 0.0}  # fmt: skip
@@ -239,7 +239,8 @@ def _objective_arguments(s: argparse.ArgumentParser) -> None:
         "--method",
         choices=tuple(dict.fromkeys(m for ms in METHODS.values() for m in ms)),
         default=None,
-        help="nested: the solver, newton, pi, vi or dcp (default newton); constrained: auto, lagrangian "
+        help="nested: the solver, auto, topological, newton, pi, vi or dcp (default auto: topological for e, "
+        "newton otherwise); constrained: auto, lagrangian "
         "(one constraint) or lp (default auto: the LP on small models)",
     )
     o.add_argument(
@@ -359,7 +360,7 @@ def run_solve(args) -> int:
         _print_static(model, sol, kind)
     else:
         sol = solve(ssp, risk, method=args.method, on_failure="return", progress=args.progress)
-        (_print_grid if isinstance(model.layout, RoverGrid) else _print_nested)(model, sol, args.method)
+        (_print_grid if isinstance(model.layout, RoverGrid) else _print_nested)(model, sol)
     if args.out:
         given = args.constraint if args.objective == "constrained" else None
         write_result(Path(args.out), result_document(ssp, sol, model.description, constraints=given))
@@ -390,17 +391,17 @@ def _print_static(model: Model, sol, kind: str) -> None:
           f"{threshold:g}; {sol.message}")  # fmt: skip
 
 
-def _print_nested(model: Model, sol, method: str) -> None:
-    print(f"{model.description}, nested {sol.risk.name}, method {method}")
+def _print_nested(model: Model, sol) -> None:
+    print(f"{model.description}, nested {sol.risk.name}, method {sol.method}")
     _print_value(sol.value_at(), sol.converged, sol.status)
     print(f"status {sol.status}, certified relative error {sol.error_bound:.1e}; {sol.message}")
 
 
-def _print_grid(model: Model, sol, method: str) -> None:
+def _print_grid(model: Model, sol) -> None:
     grid = model.layout
     # the certificate the solver used (the DCP computes its own bound, not this verdict)
     cert = sol.certificate if sol.certificate is not None else finite_certificate(grid.ssp, sol.risk)
-    print(f"{model.description}, risk {sol.risk.name}, method {method}")
+    print(f"{model.description}, risk {sol.risk.name}, method {sol.method}")
     if sol.converged:
         print(f"J*(s0) = {sol.value_at():.10g}")
     elif sol.status == ILL_POSED:  # the infinite values are certified; the finite ones solved exactly
