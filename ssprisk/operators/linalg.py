@@ -59,6 +59,7 @@ __all__ = [
     "AMG_MIN_UNKNOWNS",
     "AMG_MAX_ITER",
     "AbsorbingSolver",
+    "bicgstab",
     "LinearStats",
     "SingularSystemError",
     "resolve_linear_solver",
@@ -469,20 +470,118 @@ class AbsorbingSolver:
 
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # pyamg's notes on coarse-grid conditioning
-            self._ml = pyamg.air_solver(Ar, **_AIR_OPTIONS).aspreconditioner(cycle="V")
+            self._ml = _VCycle(pyamg.air_solver(Ar, **_AIR_OPTIONS))
         self.amg_setups += 1
 
     def _bicgstab(self, Ar, b, x, target) -> np.ndarray | None:
-        import scipy.sparse.linalg as spla  # on first use: import ssprisk stays fast
-
-        count = [0]
-
-        def tick(_xk):
-            count[0] += 1
-
-        # ||r||_2 <= target implies the inf-norm criterion; the true residual is checked after
-        y, info = spla.bicgstab(Ar, b, x0=x, M=self._ml, rtol=0.0, atol=target, maxiter=AMG_MAX_ITER, callback=tick)
-        self.krylov_iterations += count[0]
-        if info < 0 or not np.all(np.isfinite(y)):  # breakdown
-            return None
+        y, iterations = bicgstab(Ar, b, x, self._ml, target, AMG_MAX_ITER)
+        self.krylov_iterations += iterations
         return y
+
+
+class _VCycle:
+    r"""One V-cycle of a pyamg hierarchy from a zero initial guess: the linear operator
+    :math:`b \mapsto M^{-1} b` that preconditions BiCGSTAB.
+
+    The cycle of :meth:`pyamg.multilevel.MultilevelSolver.solve` with ``maxiter=1``, without
+    its stopping test (a residual and its norm before and after the cycle: two fine-level
+    products and three reductions per application) and without the products with the zero
+    initial guesses: AIR smooths after the coarse-grid correction only (``presmoother=None``,
+    :data:`_AIR_OPTIONS`), so on every level the residual of the zero guess is the right-hand
+    side itself. The levels' operators, transfers and smoothers are pyamg's, unchanged.
+    """
+
+    def __init__(self, ml):
+        self.levels = ml.levels
+        self.coarse_solver = ml.coarse_solver
+
+    def __call__(self, b: np.ndarray) -> np.ndarray:
+        if len(self.levels) == 1:
+            return np.asarray(self.coarse_solver(self.levels[0].A, b), dtype=np.float64).ravel()
+        return self._cycle(0, b)
+
+    def _cycle(self, lvl: int, b: np.ndarray) -> np.ndarray:
+        level = self.levels[lvl]
+        coarse_b = level.R @ b  # the residual of x = 0 is b
+        if lvl == len(self.levels) - 2:
+            coarse_x = np.ravel(self.coarse_solver(self.levels[-1].A, coarse_b))
+        else:
+            coarse_x = self._cycle(lvl + 1, coarse_b)
+        x = level.P @ coarse_x
+        level.postsmoother(level.A, x, b)
+        return x
+
+
+def _dot(x: np.ndarray, y: np.ndarray) -> float:
+    # einsum's own loop, not a threaded BLAS call: on a shared machine a threaded level-1 BLAS
+    # call waits for a second core, which a memory-bound product of vectors does not need
+    return float(np.einsum("i,i->", x, y))
+
+
+def bicgstab(A, b: np.ndarray, x0: np.ndarray, M, target: float, maxiter: int) -> tuple[np.ndarray | None, int]:
+    r"""Right-preconditioned BiCGSTAB (van der Vorst 1992) until :math:`\|b - A x\|_\infty \le` ``target``.
+
+    Parameters
+    ----------
+    A : sparse matrix of shape (n, n)
+    b, x0 : ndarray of shape (n,)
+        The right-hand side and the initial guess (not modified).
+    M : callable
+        The preconditioner :math:`r \mapsto M^{-1} r` (e.g. one AMG V-cycle).
+    target : float
+        The stopping test, on the recurrence's residual in the sup-norm, the norm of the
+        caller's criterion (:meth:`AbsorbingSolver.solve`, which checks the true residual
+        afterwards).
+    maxiter : int
+
+    Returns
+    -------
+    x : ndarray of shape (n,) or None
+        The last iterate (after ``maxiter`` iterations it may miss ``target``: the caller
+        checks), or None on a breakdown (a zero inner product or a non-finite iterate).
+    iterations : int
+        Iterations taken (one that stops at its half step counts as one).
+
+    Examples
+    --------
+    >>> A = sp.csr_matrix(np.array([[1.0, -0.5], [0.0, 1.0]]))
+    >>> x, it = bicgstab(A, np.array([1.0, 1.0]), np.zeros(2), lambda r: r, 1e-12, 10)
+    >>> np.round(x, 12).tolist()
+    [1.5, 1.0]
+    """
+    x = np.array(x0, dtype=np.float64)
+    r = b - A @ x
+    if np.abs(r).max() <= target:
+        return x, 0
+    r_hat = r.copy()
+    rho = alpha = omega = 1.0
+    p = np.zeros_like(x)
+    v = np.zeros_like(x)
+    for it in range(1, maxiter + 1):
+        rho_new = _dot(r_hat, r)
+        if rho_new == 0.0 or omega == 0.0:
+            return None, it - 1
+        beta = (rho_new / rho) * (alpha / omega)
+        p = r + beta * (p - omega * v)
+        p_hat = M(p)
+        v = A @ p_hat
+        rv = _dot(r_hat, v)
+        if rv == 0.0:
+            return None, it
+        alpha = rho_new / rv
+        s = r - alpha * v
+        if np.abs(s).max() <= target:
+            x += alpha * p_hat
+            return (x if np.all(np.isfinite(x)) else None), it
+        s_hat = M(s)
+        t = A @ s_hat
+        tt = _dot(t, t)
+        omega = _dot(t, s) / tt if tt > 0.0 else 0.0
+        x += alpha * p_hat + omega * s_hat
+        r = s - omega * t
+        if not np.all(np.isfinite(x)):
+            return None, it
+        if np.abs(r).max() <= target:
+            return x, it
+        rho = rho_new
+    return x, maxiter
