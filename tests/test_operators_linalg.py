@@ -68,6 +68,35 @@ def test_amg_falls_back_to_the_direct_solve(monkeypatch):
     assert rel_err(x, AbsorbingSolver("direct").solve(A, b)) < 1e-13
 
 
+@pytest.mark.parametrize("risk", [None, ssprisk.CVaR(0.3)], ids=["E", "CVaR"])
+def test_the_v_cycle_is_pyamgs_cycle_and_bicgstab_meets_its_sup_norm_target(risk):
+    import pyamg
+
+    A, b = grid_system(risk=risk)
+    A = sp.csr_matrix(A)
+    ml = pyamg.air_solver(A, **linalg._AIR_OPTIONS)
+    cycle = linalg._VCycle(ml)
+    r = np.random.default_rng(0).standard_normal(A.shape[0])
+    # pyamg's own solve with one cycle from x = 0 (its residual checks change nothing in x)
+    assert rel_err(cycle(r), ml.solve(r, x0=np.zeros_like(r), maxiter=1, tol=1e-300)) < 1e-12
+    exact = AbsorbingSolver("direct").solve(A, b)
+    for M in (cycle, lambda v: v):  # AMG-preconditioned and plain BiCGSTAB
+        target = 1e-9 * np.abs(exact).max()
+        x, iterations = linalg.bicgstab(A, b, np.zeros_like(b), M, target, 500)
+        assert iterations >= 1 and np.abs(b - A @ x).max() <= 1.01 * target  # recurrence ~ true residual
+        assert rel_err(x, exact) < 1e-6
+
+
+def test_bicgstab_reports_a_breakdown_and_keeps_its_initial_guess():
+    A = sp.csr_matrix(np.eye(3))
+    x0 = np.ones(3)
+    # a zero preconditioner: the first direction is zero, so <r_hat, A p> = 0
+    x, iterations = linalg.bicgstab(A, np.arange(3.0), x0, lambda v: 0 * v, 1e-12, 10)
+    assert x is None and iterations == 1 and np.array_equal(x0, np.ones(3))
+    x, iterations = linalg.bicgstab(A, np.ones(3), x0, lambda v: v, 1e-12, 10)  # x0 solves it
+    assert np.array_equal(x, x0) and iterations == 0
+
+
 def test_native_output_is_captured_and_counted(capfd):
     """What compiled code prints (os.write to fd 1, or a buffered C printf) never reaches the terminal."""
     import ctypes

@@ -19,17 +19,21 @@ Two backends:
   SuperLU skips its column ordering (what Storm's topological solver exploits). On a 2-D grid
   its fill-in grows like :math:`n \log n` and its work like :math:`n^{3/2}`, which rules it
   out at :math:`10^6` unknowns (benchmarks/RESULTS.md).
-* ``"amg"``: BiCGSTAB preconditioned by one V-cycle of algebraic multigrid with approximate
-  ideal restriction (AIR, Manteuffel et al., SIAM J. Sci. Comput. 2018/2019,
+* ``"amg"``: BiCGSTAB (:func:`bicgstab`) preconditioned by one V-cycle of algebraic multigrid
+  with approximate ideal restriction (AIR, Manteuffel et al., SIAM J. Sci. Comput. 2018/2019,
   ``pyamg.air_solver``), warm-started from the current iterate. AIR is designed for
   non-symmetric "upwind" M-matrices such as transport discretizations, and a
   stochastic-shortest-path kernel is exactly that: most probability flows towards the goal.
-  The cost is linear in :math:`n`. The hierarchy is rebuilt for every system: its setup is a
-  fraction of a solve, while a stale hierarchy preconditions the next Newton matrix poorly
-  (the policy changes move the "upwind" direction; benchmarks/HISTORY.md). The solve stops at a requested
-  *relative* residual, which the Newton iterations tighten as they converge (an inexact
-  Newton method), and the true residual is checked afterwards: if AMG does not reach it,
-  the system is solved again with the direct backend, and the fallback is counted.
+  The cost is linear in :math:`n`. A fresh hierarchy is built for every system: the
+  policies of consecutive Newton steps differ in the "upwind" direction of enough rows that
+  the previous hierarchy, reused as it is, with its coarse operators recomputed from the new
+  matrix, or rebuilt only when the iteration count grows, costs more BiCGSTAB iterations
+  than the setups it saves (benchmarks/HISTORY.md). The V-cycle is pyamg's, applied without
+  :meth:`pyamg.multilevel.MultilevelSolver.solve`'s stopping test (:class:`_VCycle`). The
+  solve stops at a requested *relative* residual in the sup-norm, which the Newton
+  iterations tighten as they converge (an inexact Newton method), and the true residual is
+  checked afterwards: if AMG does not reach it, the system is solved again with the direct
+  backend, and the fallback is counted.
 
 ``"auto"`` (the default everywhere) chooses by what the matrix is, not by its size alone:
 ``"amg"`` for at least :data:`AMG_MIN_UNKNOWNS` unknowns *and* a structurally symmetric-ish

@@ -4,7 +4,8 @@ Every long-running library function takes ``progress=None|True|False``:
 
 ``None`` (the default)
     a bar only when stderr is a terminal (tqdm's ``disable=None``), so notebooks, pipes, log
-    files and test runs stay clean;
+    files and test runs stay clean of bars; a solver's outer iterations then go to the
+    ``"ssprisk"`` logger instead (see below);
 ``True``
     always a bar (the CLI's ``--progress``);
 ``False``
@@ -16,19 +17,34 @@ least :data:`ITERATION_MIN_STATES` cells, the outer iterations of the exact solv
 of at least :data:`ITERATION_MIN_STATES` states (with the residual and the elapsed time; smaller
 solves take well under a second, where a bar is noise), and the convex-concave iterations of a
 DCP (:func:`ssprisk.solve_dcp`).
+
+**Progress in a batch log.** A solve of at least :data:`ITERATION_MIN_STATES` states with
+``progress=None`` and stderr not a terminal (a batch job, a pipe, a notebook) draws no bar;
+it logs its outer iterations on the ``"ssprisk"`` logger at level INFO instead, at most one
+line every :data:`LOG_INTERVAL` seconds, and a closing line if it logged any. Python's
+logging drops INFO records unless the application configures a handler
+(``logging.basicConfig(level=logging.INFO)``, as ``benchmarks/large_grids.py`` does),
+so notebooks and test runs stay silent, and solves shorter than :data:`LOG_INTERVAL` log
+nothing at all.
 """
 
 from __future__ import annotations
 
 import logging
 import sys
+import time
 
 from tqdm import tqdm
 
-__all__ = ["check_progress", "bar", "IterationProgress", "dccp_progress", "ITERATION_MIN_STATES"]
+__all__ = ["check_progress", "bar", "IterationProgress", "dccp_progress", "ITERATION_MIN_STATES", "LOG_INTERVAL"]
 
 #: Models with at least this many states show a bar per solver iteration.
 ITERATION_MIN_STATES = 100_000
+
+#: Seconds between two progress lines of one solve on the ``"ssprisk"`` logger.
+LOG_INTERVAL = 5.0
+
+_LOGGER = logging.getLogger("ssprisk")
 
 
 def check_progress(progress) -> bool | None:
@@ -54,7 +70,7 @@ def bar(iterable=None, *, total: int | None = None, desc: str, unit: str = "it",
 
 
 class IterationProgress:
-    """A bar over a solver's outer iterations: the count, the residual and the elapsed time.
+    """A solver's outer iterations, with the residual and the elapsed time: a bar or log lines.
 
     Parameters
     ----------
@@ -63,22 +79,44 @@ class IterationProgress:
     n_states : int
         The model's size; below :data:`ITERATION_MIN_STATES` nothing is shown.
     progress : None, True or False
+        True: a bar; False: nothing; None: a bar on a terminal, otherwise INFO lines on the
+        ``"ssprisk"`` logger every :data:`LOG_INTERVAL` seconds (module docstring).
     """
 
     def __init__(self, desc: str, n_states: int, progress=None):
         show = n_states >= ITERATION_MIN_STATES and _disable(progress) is not True
         self._bar = bar(desc=desc, unit="iter", progress=progress) if show else None
+        if self._bar is not None and self._bar.disable:  # None on no terminal: log lines instead
+            self._bar = None
+            self._log = True
+        else:
+            self._log = False
+        self._desc = desc
+        self._count = 0
+        self._logged = False
+        self._t0 = self._last = time.perf_counter()
 
     def step(self, residual: float) -> None:
         """Count one iteration that reached relative residual ``residual``."""
+        self._count += 1
         if self._bar is not None:
             self._bar.update()
             self._bar.set_postfix_str(f"residual {residual:.2e}")  # redraws: iterations are slow here
+        elif self._log:
+            now = time.perf_counter()
+            if now - self._last >= LOG_INTERVAL:
+                self._last, self._logged = now, True
+                _LOGGER.info(
+                    "%s: iteration %d, residual %.2e, %.1f s", self._desc, self._count, residual, now - self._t0
+                )
 
     def close(self) -> None:
         if self._bar is not None:
             self._bar.close()
             self._bar = None
+        if self._logged:
+            _LOGGER.info("%s: done, %d iterations in %.1f s", self._desc, self._count, time.perf_counter() - self._t0)
+        self._log = self._logged = False
 
 
 class _DCCPIterations(logging.Handler):
