@@ -10,6 +10,8 @@ this checkout, back to back, and the table gives new / old. The child configures
 job's log shows where a long solve is.
 
     python -m benchmarks.large_grids --sides 1000 --risks E CVaR_0.3 EVaR_0.7 --old /path/to/main
+
+``--quick``: the 150×150 grid (22,500 cells, enough for the AMG backend) under E, this checkout only.
 """
 
 import argparse
@@ -17,12 +19,18 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
+
+import pandas as pd
+
+from .common import write
 
 _CHILD = r"""
 import json, logging, resource, sys, time
-logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s", stream=sys.stderr)
 import ssprisk
+logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s", stream=sys.stderr)
+logging.getLogger("ssprisk").info("ssprisk from %s", ssprisk.__file__)
 from ssprisk.rover.grid import RoverGrid
 n, spec = int(sys.argv[1]), sys.argv[2]
 t0 = time.perf_counter(); ssp = RoverGrid(n, n, seed=1).ssp; build = time.perf_counter() - t0
@@ -37,8 +45,9 @@ print(json.dumps({"side": n, "risk": spec, "seconds": seconds, "build_seconds": 
 
 def run_case(side: int, risk: str, pythonpath: str) -> dict:
     env = dict(os.environ, PYTHONPATH=pythonpath)
-    out = subprocess.run([sys.executable, "-c", _CHILD, str(side), risk], env=env, stdout=subprocess.PIPE, text=True,
-                         check=True)  # fmt: skip
+    with tempfile.TemporaryDirectory() as cwd:  # "python -c" puts the working directory first on sys.path
+        cmd = [sys.executable, "-c", _CHILD, str(side), risk]
+        out = subprocess.run(cmd, env=env, cwd=cwd, stdout=subprocess.PIPE, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -47,11 +56,16 @@ def main():
     p.add_argument("--sides", type=int, nargs="+", default=[1000])
     p.add_argument("--risks", nargs="+", default=["E", "CVaR_0.3", "EVaR_0.7"])
     p.add_argument("--old", help="PYTHONPATH of the implementation to compare with (run first)")
+    p.add_argument("--quick", action="store_true", help="the 150x150 grid under E only (a smoke test)")
+    p.add_argument("--out", default=str(Path(__file__).parent / "out"))
     args = p.parse_args()
+    if args.quick:
+        args.sides, args.risks = [150], ["E"]
     here = str(Path(__file__).resolve().parent.parent)
     impls = ([("old", args.old)] if args.old else []) + [("new", here)]
     head = ["grid", "risk", "impl", "solve [s]", "Newton steps", "AMG setups", "Krylov", "status", "value", "bound"]
     head += ["peak RSS [MiB]", "new/old"]
+    table = []
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
     for side in args.sides:
@@ -64,6 +78,9 @@ def main():
                 cells += [r["krylov"], r["status"], f"{r['value']:.10g}", f"{r['bound']:.1e}"]
                 cells += [f"{r['peak_MiB']:,.0f}", ratio]
                 print("| " + " | ".join(map(str, cells)) + " |", flush=True)
+                table.append(dict(r, impl=name, new_over_old=ratio))
+    title = "Rover grids, RoverGrid(n, n, seed=1), solve(ssp, risk), fresh process per case"
+    write(pd.DataFrame(table), args.out, "large_grids", title=title)
 
 
 if __name__ == "__main__":

@@ -22,6 +22,7 @@ BENCHMARKS = [
     "static",
     "compile",
     "constrained",
+    "large_grids",
 ]
 
 
