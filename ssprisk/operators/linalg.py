@@ -93,13 +93,15 @@ AMG_MIN_SYMMETRY = 0.5
 AMG_MAX_ITER = 100
 
 
-# AIR with degree-1 restriction and a stronger strength threshold: at 10^6 unknowns on the
-# worst-case EVaR_0.7 kernel its setup takes 1.3 s against 5.2 s for pyamg's defaults
-# (degree 2, operator complexity 2.5 against 4.5), for 10 BiCGSTAB iterations to 1e-10
-# instead of 5. Newton's inexact solves need one or two iterations, so setup dominates.
+# AIR with degree-1 restriction and stronger strength thresholds than pyamg's defaults: the
+# setup is most of a Newton step's linear algebra, since the inexact solves need only a few
+# iterations. The restriction's threshold 0.2 keeps about 1.6 entries per row of R on the
+# worst-case kernels of CVaR and EVaR (3.4 at 0.1: operator complexity 2.6 against 2.0, a
+# setup 1.7x as costly, for about three quarters of the iterations); on E kernels the two
+# thresholds give the same R (benchmarks/HISTORY.md).
 _AIR_OPTIONS = {
     "strength": ("classical", {"theta": 0.5, "norm": "min"}),
-    "restrict": ("air", {"theta": 0.1, "degree": 1}),
+    "restrict": ("air", {"theta": 0.2, "degree": 1}),
 }
 
 
