@@ -23,6 +23,7 @@ BENCHMARKS = [
     "compile",
     "constrained",
     "kernels_vs",
+    "large_grids",
 ]
 
 
