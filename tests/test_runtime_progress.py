@@ -39,3 +39,22 @@ def test_progress_false_small_models_and_short_solves_log_nothing(caplog, monkey
         monkeypatch.setattr(progress_module, "LOG_INTERVAL", 0.0)
         solve(grid.ssp, CVaR(0.3), progress=False)
     assert _lines(caplog) == []
+
+
+def test_the_command_line_shows_the_progress_lines_in_a_batch_log(capsys, monkeypatch):
+    """``ssprisk solve`` with stderr not a terminal (captured here, as in a batch job's log)
+    writes the solver's progress lines to stderr, timestamped."""
+    from ssprisk.cli import main
+
+    monkeypatch.setattr(progress_module, "ITERATION_MIN_STATES", 10)
+    monkeypatch.setattr(progress_module, "LOG_INTERVAL", 0.0)
+    try:
+        assert main(["solve", "--grid", "4x5", "--risk", "cvar:0.3"]) == 0
+        err = capsys.readouterr().err.splitlines()
+        steps = [line for line in err if ": iteration " in line]
+        assert steps and all(" ssprisk: " in line and "residual" in line for line in steps)
+    finally:
+        logger = logging.getLogger("ssprisk")
+        for handler in list(logger.handlers):
+            logger.removeHandler(handler)
+        logger.setLevel(logging.NOTSET)

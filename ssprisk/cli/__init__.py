@@ -354,6 +354,31 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _log_progress() -> None:
+    """Show the solvers' progress lines (the ``"ssprisk"`` logger's INFO records, written only by
+    long solves when stderr is not a terminal: a batch job's log) on stderr, unless the
+    application configured that logger itself."""
+    import logging
+
+    class Stderr(logging.StreamHandler):
+        """A handler on whatever ``sys.stderr`` is when a record is written."""
+
+        @property
+        def stream(self):
+            return sys.stderr
+
+        @stream.setter
+        def stream(self, _value):
+            pass
+
+    logger = logging.getLogger("ssprisk")
+    if not logger.handlers and logger.level == logging.NOTSET:
+        handler = Stderr()
+        handler.setFormatter(logging.Formatter("%(asctime)s ssprisk: %(message)s", "%H:%M:%S"))
+        logger.addHandler(handler)
+        logger.setLevel(logging.INFO)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``ssprisk`` console script."""
     import matplotlib
@@ -363,6 +388,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parser.parse_args(_join_negative_grid(argv))
     args.command_line = ["ssprisk", *argv]
+    _log_progress()
     try:
         with sigterm_raises():  # SIGTERM cleans up as Ctrl-C does
             return int(args.func(args) or 0)
