@@ -48,13 +48,9 @@ def test_the_command_line_shows_the_progress_lines_in_a_batch_log(capsys, monkey
 
     monkeypatch.setattr(progress_module, "ITERATION_MIN_STATES", 10)
     monkeypatch.setattr(progress_module, "LOG_INTERVAL", 0.0)
-    try:
-        assert main(["solve", "--grid", "4x5", "--risk", "cvar:0.3"]) == 0
-        err = capsys.readouterr().err.splitlines()
-        steps = [line for line in err if ": iteration " in line]
-        assert steps and all(" ssprisk: " in line and "residual" in line for line in steps)
-    finally:
-        logger = logging.getLogger("ssprisk")
-        for handler in list(logger.handlers):
-            logger.removeHandler(handler)
-        logger.setLevel(logging.NOTSET)
+    assert main(["solve", "--grid", "4x5", "--risk", "cvar:0.3"]) == 0
+    err = capsys.readouterr().err.splitlines()
+    steps = [line for line in err if ": iteration " in line]
+    assert steps and all(" ssprisk: " in line and "residual" in line for line in steps)
+    logger = logging.getLogger("ssprisk")  # the command took its handler back
+    assert not logger.handlers and logger.level == logging.NOTSET

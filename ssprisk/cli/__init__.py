@@ -29,6 +29,8 @@ go to stderr, on a terminal or with ``--progress`` (:mod:`ssprisk.runtime.progre
 from __future__ import annotations
 
 import argparse
+import contextlib
+import logging
 import sys
 import time
 import tomllib
@@ -354,11 +356,11 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _log_progress() -> None:
-    """Show the solvers' progress lines (the ``"ssprisk"`` logger's INFO records, written only by
-    long solves when stderr is not a terminal: a batch job's log) on stderr, unless the
-    application configured that logger itself."""
-    import logging
+@contextlib.contextmanager
+def _progress_log():
+    """While a command runs, show the solvers' progress lines (the ``"ssprisk"`` logger's INFO
+    records, written only by long solves when stderr is not a terminal: a batch job's log) on
+    stderr, unless the application configured that logger itself."""
 
     class Stderr(logging.StreamHandler):
         """A handler on whatever ``sys.stderr`` is when a record is written."""
@@ -372,11 +374,18 @@ def _log_progress() -> None:
             pass
 
     logger = logging.getLogger("ssprisk")
-    if not logger.handlers and logger.level == logging.NOTSET:
-        handler = Stderr()
-        handler.setFormatter(logging.Formatter("%(asctime)s ssprisk: %(message)s", "%H:%M:%S"))
-        logger.addHandler(handler)
-        logger.setLevel(logging.INFO)
+    if logger.handlers or logger.level != logging.NOTSET:
+        yield
+        return
+    handler = Stderr()
+    handler.setFormatter(logging.Formatter("%(asctime)s ssprisk: %(message)s", "%H:%M:%S"))
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
+    try:
+        yield
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(logging.NOTSET)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -388,9 +397,8 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parser.parse_args(_join_negative_grid(argv))
     args.command_line = ["ssprisk", *argv]
-    _log_progress()
     try:
-        with sigterm_raises():  # SIGTERM cleans up as Ctrl-C does
+        with sigterm_raises(), _progress_log():  # SIGTERM cleans up as Ctrl-C does
             return int(args.func(args) or 0)
     except UsageError as exc:
         print(f"ssprisk: error: {exc}", file=sys.stderr)
