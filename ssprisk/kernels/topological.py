@@ -54,7 +54,19 @@ from ._jit import kernel
 from .components import dense_policy_iteration, gather, q_value, single
 from .components import sweep as gauss_seidel
 
-__all__ = ["prepare", "start_values", "solve_components", "residuals", "components", "OK", "NOT_CONVERGED", "IMPROPER"]
+__all__ = [
+    "prepare",
+    "start_values",
+    "solve_components",
+    "residuals",
+    "components",
+    "component_system",
+    "improve",
+    "symmetry",
+    "OK",
+    "NOT_CONVERGED",
+    "IMPROPER",
+]
 
 #: The result codes of :func:`solve_components`.
 OK, NOT_CONVERGED, IMPROPER = 0, 1, 2
@@ -513,3 +525,32 @@ def improve(states, J, policy, state_ptr, row_ptr, succ, prob, row_cost, allowed
             policy[s] = arg
             changed += 1
     return changed
+
+
+@kernel()
+def symmetry(states, inside, state_ptr, row_ptr, succ, allowed):
+    """The fraction of the allowed moves ``s -> t`` (atoms, ``t != s``) inside a component whose
+    reverse ``t -> s`` is an allowed move too: 1 on grid worlds, near 0 on protocol models
+    (:func:`ssprisk.operators.linalg.structural_symmetry`'s measure, atom by atom)."""
+    moves = 0
+    both = 0
+    for s in states:
+        for r in range(state_ptr[s], state_ptr[s + 1]):
+            if not allowed[r]:
+                continue
+            for k in range(row_ptr[r], row_ptr[r + 1]):
+                t = succ[k]
+                if t == s or not inside[t]:
+                    continue
+                moves += 1
+                back = False
+                for r2 in range(state_ptr[t], state_ptr[t + 1]):
+                    if allowed[r2]:
+                        for k2 in range(row_ptr[r2], row_ptr[r2 + 1]):
+                            if succ[k2] == s:
+                                back = True
+                                break
+                    if back:
+                        break
+                both += back
+    return both / moves if moves else 1.0

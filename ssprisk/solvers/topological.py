@@ -54,7 +54,6 @@ from ssprisk.operators.linalg import (
     AMG_MIN_UNKNOWNS,
     AbsorbingSolver,
     SingularSystemError,
-    edge_symmetry,
 )
 from ssprisk.risk import Expectation, RiskMeasure, as_measure
 from ssprisk.runtime.progress import check_progress
@@ -182,9 +181,12 @@ def pipeline(ssp: SSP, risk: Expectation, s: NewtonSettings) -> Solution | None:
     counts = np.zeros(4)  # sweeps, dense components, largest component, closed forms
     c, exact, lin = 0, 0, AbsorbingSolver("direct")
     while True:
-        code, c = kt.solve_components(
-            c, comp_ptr, comp_states, rank, enter, J, row_policy, *model, allowed, options, counts
-        )
+        try:  # a singular dense evaluation (round-off made a policy improper) raises numpy's error
+            code, c = kt.solve_components(
+                c, comp_ptr, comp_states, rank, enter, J, row_policy, *model, allowed, options, counts
+            )
+        except np.linalg.LinAlgError:
+            return None
         if code == kt.OK:
             break
         if code != kt.NOT_CONVERGED or not _exact_component(
@@ -231,16 +233,15 @@ def _grid_like(rows, allowed, comp_ptr, comp_states) -> bool:
     sizes = np.diff(comp_ptr)
     if sizes.max(initial=0) > MAX_STATES:
         return True
-    big = np.flatnonzero(sizes >= AMG_MIN_UNKNOWNS)
-    if not big.size:
-        return False
-    atom_row = np.repeat(np.arange(rows.pair.size), np.diff(rows.atom_ptr))
-    for c in big:
-        inside = np.zeros(rows.state_ptr.size - 1, bool)
-        inside[comp_states[comp_ptr[c] : comp_ptr[c + 1]]] = True
-        keep = allowed[atom_row] & inside[rows.state[atom_row]] & inside[rows.succ]
-        if edge_symmetry(rows.state[atom_row[keep]], rows.succ[keep], inside.size) >= AMG_MIN_SYMMETRY:
+    from ssprisk.kernels.topological import symmetry
+
+    inside = np.zeros(rows.state_ptr.size - 1, bool)
+    for c in np.flatnonzero(sizes >= AMG_MIN_UNKNOWNS):
+        states = comp_states[comp_ptr[c] : comp_ptr[c + 1]]
+        inside[states] = True
+        if symmetry(states, inside, rows.state_ptr, rows.atom_ptr, rows.succ, allowed) >= AMG_MIN_SYMMETRY:
             return True
+        inside[states] = False
     return False
 
 
