@@ -85,18 +85,20 @@ def sweep(states, J, policy, l_state, l_row, l_ptr, l_succ, l_prob, l_cost, tie)
 
 
 @kernel()
-def dense_policy_iteration(states, J, policy, enter, l_state, l_row, l_ptr, l_succ, l_prob, l_cost, tie, max_iter):
+def dense_policy_iteration(
+    states, J, policy, enter, where, l_state, l_row, l_ptr, l_succ, l_prob, l_cost, tie, max_iter
+):
     r"""Policy iteration on one component with exact dense evaluations, from the proper policy ``enter``.
 
     Each evaluation solves :math:`(I - P_{CC}) J_C = c + P_{C,\text{out}} J_\text{out}` by LU; a state
     switches to a row only when it is lower by more than ``tie`` times its value, so the
     values decrease monotonically and the iteration stops at a stable policy (False after
-    ``max_iter`` improvements, or when an evaluation is singular).
+    ``max_iter`` improvements, or when an evaluation is not finite). ``where`` (int64, shape (S,),
+    -1 everywhere) is scratch space for the local numbering, left as it was found.
     """
     n = states.size
-    where = {}
     for j in range(n):
-        where[states[j]] = j
+        where[states[j]] = j  # the local index (``where`` is -1 elsewhere, and again on return)
     choice = np.empty(n, np.int64)  # the local row of each state
     for j in range(n):
         choice[j] = l_state[j]
@@ -113,14 +115,14 @@ def dense_policy_iteration(states, J, policy, enter, l_state, l_row, l_ptr, l_su
             b[j] = l_cost[i]
             for k in range(l_ptr[i], l_ptr[i + 1]):
                 t = l_succ[k]
-                if t in where:
+                if where[t] >= 0:
                     A[j, where[t]] -= l_prob[k]
                 else:
                     b[j] += l_prob[k] * J[t]
         x = np.linalg.solve(A, b)
+        if not np.all(np.isfinite(x)):
+            break
         for j in range(n):
-            if not np.isfinite(x[j]):
-                return False
             J[states[j]] = x[j]
         stable = True
         for j in range(n):
@@ -141,7 +143,9 @@ def dense_policy_iteration(states, J, policy, enter, l_state, l_row, l_ptr, l_su
         if stable:
             for j in range(n):
                 policy[states[j]] = l_row[choice[j]]
+            where[states] = -1
             return True
+    where[states] = -1
     return False
 
 

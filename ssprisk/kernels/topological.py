@@ -364,6 +364,7 @@ def solve_components(
     """
     stop_abs, max_sweeps, dense_states, tie = options[0], options[1], options[2], options[3]
     n_comp = comp_ptr.size - 1
+    where = np.full(J.size, -1, np.int64)  # dense_policy_iteration's scratch
     for c in range(c0, n_comp):
         a, b = comp_ptr[c], comp_ptr[c + 1]
         counts[2] = max(counts[2], b - a)
@@ -377,7 +378,7 @@ def solve_components(
         states = comp_states[a:b].copy()
         states = states[np.argsort(rank[states])]
         local = gather(states, state_ptr, row_ptr, succ, prob, row_cost, allowed)
-        if b - a <= dense_states and dense_policy_iteration(states, J, policy, enter, *local, tie, 100):
+        if b - a <= dense_states and dense_policy_iteration(states, J, policy, enter, where, *local, tie, 100):
             counts[1] += 1
             continue
         converged = False

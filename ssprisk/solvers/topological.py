@@ -87,9 +87,11 @@ EXACT_MAX_ITER = 50
 #: AMG-preconditioned solves scale better than sweeps or a sparse LU of the component.
 MAX_STATES = 250_000
 
-#: Components of at most this many states are solved exactly by dense policy iteration (an LU
-#: of this size takes about a millisecond).
-DENSE_STATES = 256
+#: Components of at most this many states are solved exactly by dense policy iteration: slowly
+#: mixing small components then cost no sweeps. Larger ones iterate first: on Table 1's 10×20 grid
+#: (one component of 199 states) 36 sweeps took 0.5 ms against 4.4 ms for dense policy iteration
+#: from the search's policy, and leader4 2.1 ms against 4.1 ms with 256 (benchmarks/HISTORY.md).
+DENSE_STATES = 64
 
 #: A component's iteration stops when no sweep changes a value by more than this times the
 #: smallest positive cost (the bound's residual is then of that order relative to the values).
