@@ -261,3 +261,26 @@ def test_grid_like_components_go_to_newton(monkeypatch):
     monkeypatch.setattr(topo, "MAX_STATES", 50)
     monkeypatch.setattr(topo, "AMG_MIN_UNKNOWNS", 10**9)
     assert solve(ssp, "E").stats.methods == ("topological", "newton")
+
+
+def test_models_newton_solves_with_amg_skip_the_pipeline_before_any_pass(monkeypatch):
+    from ssprisk.operators import linalg
+
+    ssp = RoverGrid(12, 12, seed=2).ssp
+    monkeypatch.setattr(linalg, "AMG_MIN_UNKNOWNS", 100)
+    monkeypatch.setattr(topo, "AMG_MIN_UNKNOWNS", 100)
+    sol = solve(ssp, "E")
+    assert sol.stats.methods == ("topological", "newton") and sol.stats.linear.backend == "amg"
+    assert "row_arrays" not in vars(ssp)  # declined before the flat rows were built
+
+
+def test_model_symmetry_is_computed_once_per_ssp(monkeypatch):
+    from ssprisk.operators import linalg
+
+    ssp = RoverGrid(6, 6, seed=1).ssp
+    pairs, succ, _ = ssp.positive_atoms(probabilities=False)
+    direct = linalg.edge_symmetry(pairs // ssp.n_actions, succ, ssp.n_states)
+    assert linalg.model_symmetry(ssp) == direct > 0.9  # a grid: moves go both ways
+    monkeypatch.setattr(linalg, "edge_symmetry", lambda *a: 0.0)  # a second computation would give 0
+    assert linalg.model_symmetry(ssp) == direct
+    assert linalg.model_symmetry(random_ssp(20, 2, 3, seed=0)) == 0.0

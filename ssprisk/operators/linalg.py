@@ -52,6 +52,7 @@ import sys
 import tempfile
 import threading
 import warnings
+import weakref
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 
@@ -70,6 +71,7 @@ __all__ = [
     "restricted_system",
     "edge_symmetry",
     "edge_system",
+    "model_symmetry",
     "scc_order",
     "structural_symmetry",
     "AMG_MIN_SYMMETRY",
@@ -247,6 +249,18 @@ def edge_symmetry(tail: np.ndarray, head: np.ndarray, n: int) -> float:
     adj.sum_duplicates()
     adj.data[:] = 1.0
     return float(adj.multiply(adj.T).nnz / adj.nnz)
+
+
+_SYMMETRY: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def model_symmetry(ssp) -> float:
+    """:func:`edge_symmetry` of an SSP's transition graph (all its positive atoms), computed once
+    per SSP (a 10^6-cell grid has 10^7 edges: about a second) and kept while the SSP lives."""
+    if ssp not in _SYMMETRY:
+        pairs, succ, _ = ssp.positive_atoms(probabilities=False)
+        _SYMMETRY[ssp] = edge_symmetry(np.floor_divide(pairs, ssp.n_actions), succ, ssp.n_states)
+    return _SYMMETRY[ssp]
 
 
 def resolve_linear_solver(linear_solver: str, n_unknowns: int, symmetry: float | None = None) -> str:

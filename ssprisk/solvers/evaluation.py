@@ -36,8 +36,8 @@ from ssprisk.operators.linalg import (
     AMG_MIN_UNKNOWNS,
     AbsorbingSolver,
     SingularSystemError,
-    edge_symmetry,
     edge_system,
+    model_symmetry,
     resolve_linear_solver,
     restricted_system,
 )
@@ -228,8 +228,7 @@ def make_context(
     # the graph's symmetry decides AMG against LU, so only look at it when the size allows AMG
     symmetry = None
     if linear_solver == "auto" and n_unknowns >= AMG_MIN_UNKNOWNS:
-        pairs, succ, _ = ssp.positive_atoms(probabilities=False)
-        symmetry = edge_symmetry(np.floor_divide(pairs, ssp.n_actions, out=pairs), succ, S)  # in place: 10^7 edges
+        symmetry = model_symmetry(ssp)
     lin = AbsorbingSolver(backend=resolve_linear_solver(linear_solver, n_unknowns, symmetry))
     if not check_wellposed:
         finite, allowed, cert = np.ones(S, bool), None, None

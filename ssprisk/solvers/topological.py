@@ -23,7 +23,9 @@ free actions, :math:`G = \max g`, :math:`c_+` and :math:`c^\mu_+` the smallest p
 :math:`\max(\hat J, c_+)`. The greedy policy :math:`\mu` is checked to be proper on the graph.
 
 Where the pipeline does not apply it hands over to :func:`ssprisk.newton` with the same
-settings, and ``Solution.stats.methods`` says so: some state has no proper policy (the ill-posed
+settings, and ``Solution.stats.methods`` says so: the model is one Newton would solve with AMG
+(:func:`~ssprisk.operators.linalg.resolve_linear_solver`: a grid world of at least
+``AMG_MIN_UNKNOWNS`` states, decided before any pass of the pipeline), some state has no proper policy (the ill-posed
 answer and its message are Newton's), the free actions form a cycle (zero-cost end components:
 :func:`ssprisk.solve` collapses them first), a component has more than :data:`MAX_STATES` states
 or is a grid of at least :data:`~ssprisk.operators.linalg.AMG_MIN_UNKNOWNS` (rover grids from
@@ -54,6 +56,8 @@ from ssprisk.operators.linalg import (
     AMG_MIN_UNKNOWNS,
     AbsorbingSolver,
     SingularSystemError,
+    model_symmetry,
+    resolve_linear_solver,
 )
 from ssprisk.risk import Expectation, RiskMeasure, as_measure
 from ssprisk.runtime.progress import check_progress
@@ -166,6 +170,12 @@ def pipeline(ssp: SSP, risk: Expectation, s: NewtonSettings) -> Solution | None:
 
     t0 = time.perf_counter()
     check_progress(s.progress)
+    n_unknowns = ssp.n_states - int(ssp.is_goal.sum())
+    if (
+        resolve_linear_solver("auto", n_unknowns, model_symmetry(ssp) if n_unknowns >= AMG_MIN_UNKNOWNS else None)
+        == "amg"
+    ):
+        return None  # a grid world of AMG size: Newton's rule for its own linear solver, before any pass here
     rows = ssp.row_arrays
     model = (rows.state_ptr, rows.atom_ptr, rows.succ, rows.prob, rows.cost)
     acyclic, finite, allowed, enter, rank, layer, g, comp_ptr, comp_states, rev_ptr, rev_row = kt.prepare(
