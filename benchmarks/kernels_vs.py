@@ -27,14 +27,14 @@ from .common import write
 HERE = Path(__file__).resolve().parents[1]
 
 
-def _load(name: str, kernels_dir: Path) -> dict:
+def _load(name: str, kernels_dir: Path, modules) -> dict:
     spec = importlib.util.spec_from_file_location(
         name, kernels_dir / "__init__.py", submodule_search_locations=[str(kernels_dir)]
     )
     mod = importlib.util.module_from_spec(spec)
     sys.modules[name] = mod
     spec.loader.exec_module(mod)
-    return {m: importlib.import_module(f"{name}.{m}") for m in ("risk", "levels")}
+    return {m: importlib.import_module(f"{name}.{m}") for m in modules}
 
 
 def _cases(quick: bool) -> list:
@@ -76,16 +76,20 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--old", default=str(HERE), help="the other checkout (default: this one)")
     ap.add_argument("--repeat", type=int, default=7)
-    ap.add_argument("--quick", action="store_true", help="small sizes only (a smoke test)")
+    ap.add_argument("--quick", action="store_true", help="small sizes of the levels kernels only (a smoke test)")
     ap.add_argument("--out", default=str(Path(__file__).parent / "out"))
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         os.environ["NUMBA_CACHE_DIR"] = str(Path(tmp) / "cache")  # before numba is imported
         old_dir = Path(tmp) / "old_kernels"
         shutil.copytree(Path(args.old) / "ssprisk" / "kernels", old_dir, ignore=shutil.ignore_patterns("__pycache__"))
-        old, new = _load("_old_kernels", old_dir), _load("_new_kernels", HERE / "ssprisk" / "kernels")
+        # quick: the levels kernels only (risk's explicitly typed kernels take most of the compile time)
+        modules = ("levels",) if args.quick else ("risk", "levels")
+        old, new = (
+            _load(n, d, modules) for n, d in (("_old_kernels", old_dir), ("_new_kernels", HERE / "ssprisk" / "kernels"))
+        )
         rows = []
-        for name, K, n, module, call in _cases(args.quick):
+        for name, K, n, module, call in (c for c in _cases(args.quick) if c[3] in modules):
             fn = name.split(" ")[0]
             f_old, f_new = getattr(old[module], fn), getattr(new[module], fn)
             a, b = _first(f_old(*call)), _first(f_new(*call))  # compile, and the outputs

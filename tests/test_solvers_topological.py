@@ -275,12 +275,13 @@ def test_models_newton_solves_with_amg_skip_the_pipeline_before_any_pass(monkeyp
 
 
 def test_model_symmetry_is_computed_once_per_ssp(monkeypatch):
-    from ssprisk.operators import linalg
+    from ssprisk.operators.linalg import edge_symmetry
+    from ssprisk.solvers import evaluation
 
     ssp = RoverGrid(6, 6, seed=1).ssp
     pairs, succ, _ = ssp.positive_atoms(probabilities=False)
-    direct = linalg.edge_symmetry(pairs // ssp.n_actions, succ, ssp.n_states)
-    assert linalg.model_symmetry(ssp) == direct > 0.9  # a grid: moves go both ways
-    monkeypatch.setattr(linalg, "edge_symmetry", lambda *a: 0.0)  # a second computation would give 0
-    assert linalg.model_symmetry(ssp) == direct
-    assert linalg.model_symmetry(random_ssp(20, 2, 3, seed=0)) == 0.0
+    direct = edge_symmetry(pairs // ssp.n_actions, succ, ssp.n_states)
+    assert evaluation.model_symmetry(ssp) == direct > 0.9  # a grid: moves go both ways
+    monkeypatch.setattr(evaluation, "edge_symmetry", lambda *a: 0.0)  # a second computation would give 0
+    assert evaluation.model_symmetry(ssp) == direct
+    assert evaluation.model_symmetry(random_ssp(20, 2, 3, seed=0)) == 0.0

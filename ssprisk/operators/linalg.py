@@ -24,12 +24,11 @@ Two backends:
   ``pyamg.air_solver``), warm-started from the current iterate. AIR is designed for
   non-symmetric "upwind" M-matrices such as transport discretizations, and a
   stochastic-shortest-path kernel is exactly that: most probability flows towards the goal.
-  The cost is linear in :math:`n`. A fresh hierarchy is built for every system: the
-  policies of consecutive Newton steps differ in the "upwind" direction of enough rows that
-  the previous hierarchy, reused as it is, with its coarse operators recomputed from the new
-  matrix, or rebuilt only when the iteration count grows, costs more BiCGSTAB iterations
-  than the setups it saves (benchmarks/HISTORY.md). The V-cycle is pyamg's, applied without
-  :meth:`pyamg.multilevel.MultilevelSolver.solve`'s stopping test (:class:`_VCycle`). The
+  The cost is linear in :math:`n`. A fresh hierarchy is built for every system: consecutive
+  Newton steps change the "upwind" direction of enough rows that a reused hierarchy costs
+  more BiCGSTAB iterations than the setups it saves (benchmarks/HISTORY.md). The V-cycle is
+  pyamg's, applied without :meth:`pyamg.multilevel.MultilevelSolver.solve`'s stopping test
+  (:class:`_VCycle`). The
   solve stops at a requested *relative* residual in the sup-norm, which the Newton
   iterations tighten as they converge (an inexact Newton method), and the true residual is
   checked afterwards: if AMG does not reach it, the system is solved again with the direct
@@ -52,7 +51,6 @@ import sys
 import tempfile
 import threading
 import warnings
-import weakref
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 
@@ -71,7 +69,6 @@ __all__ = [
     "restricted_system",
     "edge_symmetry",
     "edge_system",
-    "model_symmetry",
     "scc_order",
     "structural_symmetry",
     "AMG_MIN_SYMMETRY",
@@ -249,18 +246,6 @@ def edge_symmetry(tail: np.ndarray, head: np.ndarray, n: int) -> float:
     adj.sum_duplicates()
     adj.data[:] = 1.0
     return float(adj.multiply(adj.T).nnz / adj.nnz)
-
-
-_SYMMETRY: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-
-
-def model_symmetry(ssp) -> float:
-    """:func:`edge_symmetry` of an SSP's transition graph (all its positive atoms), computed once
-    per SSP (a 10^6-cell grid has 10^7 edges: about a second) and kept while the SSP lives."""
-    if ssp not in _SYMMETRY:
-        pairs, succ, _ = ssp.positive_atoms(probabilities=False)
-        _SYMMETRY[ssp] = edge_symmetry(np.floor_divide(pairs, ssp.n_actions), succ, ssp.n_states)
-    return _SYMMETRY[ssp]
 
 
 def resolve_linear_solver(linear_solver: str, n_unknowns: int, symmetry: float | None = None) -> str:

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import enum
 import time
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -36,8 +37,8 @@ from ssprisk.operators.linalg import (
     AMG_MIN_UNKNOWNS,
     AbsorbingSolver,
     SingularSystemError,
+    edge_symmetry,
     edge_system,
-    model_symmetry,
     resolve_linear_solver,
     restricted_system,
 )
@@ -200,6 +201,19 @@ def _given_certificate(ssp: SSP, risk: RiskMeasure, cert: RobustCertificate) -> 
             f"not for {risk!r} on this SSP ({ssp.n_states} states)"
         )
     return cert
+
+
+_SYMMETRY: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # model_symmetry's, by SSP
+
+
+def model_symmetry(ssp: SSP) -> float:
+    """:func:`~ssprisk.operators.linalg.edge_symmetry` of an SSP's graph (every positive atom),
+    computed once per SSP (10^7 edges on a 10^6-cell grid: about a second) for the choice of
+    the linear solver."""
+    if ssp not in _SYMMETRY:
+        pairs, succ, _ = ssp.positive_atoms(probabilities=False)
+        _SYMMETRY[ssp] = edge_symmetry(np.floor_divide(pairs, ssp.n_actions), succ, ssp.n_states)
+    return _SYMMETRY[ssp]
 
 
 def make_context(

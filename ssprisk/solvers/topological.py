@@ -56,11 +56,11 @@ from ssprisk.operators.linalg import (
     AMG_MIN_UNKNOWNS,
     AbsorbingSolver,
     SingularSystemError,
-    model_symmetry,
     resolve_linear_solver,
 )
 from ssprisk.risk import Expectation, RiskMeasure, as_measure
 from ssprisk.runtime.progress import check_progress
+from ssprisk.solvers.evaluation import model_symmetry
 from ssprisk.solvers.methods import newton
 from ssprisk.solvers.settings import NewtonSettings
 from ssprisk.solvers.solution import Solution, SolverStats
