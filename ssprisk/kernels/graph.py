@@ -14,7 +14,45 @@ import numpy as np
 
 from ._jit import kernel
 
-__all__ = ["longest_paths"]
+__all__ = ["kahn_longest", "longest_paths"]
+
+
+@kernel()
+def kahn_longest(remaining, back_ptr, back_item, item_node, item_keep):
+    r"""The longest path to a sink from each node of a graph whose edges come in items, by Kahn.
+
+    Node ``u``'s incoming edges are ``back_item[back_ptr[u]:back_ptr[u + 1]]``; an item ``e``
+    is an edge ``item_node[e] -> u`` when ``item_keep[e]`` (e.g. a row of a state-action pair
+    and its atom into ``u``). ``remaining[v]`` (int64, overwritten) is the number of kept edges
+    out of ``v``. Returns :math:`h` (float64): 0 on the nodes without an outgoing kept edge,
+    :math:`1 + \max h` over the successors elsewhere, :math:`+\infty` where a cycle is
+    reachable (those nodes are never placed).
+    """
+    S = remaining.size
+    h = np.zeros(S)
+    queue = np.empty(S, np.int64)
+    head = tail = 0
+    for s in range(S):
+        if remaining[s] == 0:
+            queue[tail] = s
+            tail += 1
+    while head < tail:
+        u = queue[head]
+        head += 1
+        for j in range(back_ptr[u], back_ptr[u + 1]):
+            e = back_item[j]
+            if not item_keep[e]:
+                continue
+            p = item_node[e]
+            h[p] = max(h[p], h[u] + 1.0)
+            remaining[p] -= 1
+            if remaining[p] == 0:
+                queue[tail] = p
+                tail += 1
+    for s in range(S):
+        if remaining[s] > 0:
+            h[s] = np.inf  # reaches a cycle: never placed
+    return h
 
 
 @kernel()
@@ -34,26 +72,5 @@ def longest_paths(out_degree, back_indptr, back_indices):
     ndarray of float64, shape (S,)
         :math:`h(s) = 0` on the sinks, :math:`1 + \max h(s')` over the successors elsewhere.
     """
-    S = out_degree.size
-    remaining = out_degree.astype(np.int64)
-    h = np.zeros(S)
-    queue = np.empty(S, np.int64)
-    head = tail = 0
-    for s in range(S):
-        if remaining[s] == 0:
-            queue[tail] = s
-            tail += 1
-    while head < tail:
-        u = queue[head]
-        head += 1
-        for j in range(back_indptr[u], back_indptr[u + 1]):
-            p = back_indices[j]
-            h[p] = max(h[p], h[u] + 1.0)
-            remaining[p] -= 1
-            if remaining[p] == 0:
-                queue[tail] = p
-                tail += 1
-    for s in range(S):
-        if remaining[s] > 0:
-            h[s] = np.inf  # reaches a cycle: never placed
-    return h
+    nodes = np.arange(out_degree.size)  # each back entry names its state itself
+    return kahn_longest(out_degree.astype(np.int64), back_indptr, back_indices, nodes, np.ones(nodes.size, np.bool_))

@@ -53,6 +53,7 @@ import numpy as np
 from ._jit import kernel
 from .components import dense_policy_iteration, gather, q_value, single
 from .components import sweep as gauss_seidel
+from .graph import kahn_longest
 
 __all__ = [
     "prepare",
@@ -152,39 +153,15 @@ def _almost_sure(row_state, row_ptr, succ, rev_ptr, rev_row, is_goal):
 
 
 @kernel()
-def _free_runs(row_state, row_ptr, succ, rev_ptr, rev_row, free, S):
-    """Longest runs of free rows (Kahn), and whether every state was placed (no free cycle)."""
+def _free_runs(row_state, row_ptr, rev_ptr, rev_row, free, S):
+    """Longest runs of free rows (Kahn, :func:`ssprisk.kernels.graph.kahn_longest`), and whether
+    every state was placed (no free cycle)."""
     remaining = np.zeros(S, np.int64)
     for r in range(free.size):
         if free[r]:
             remaining[row_state[r]] += row_ptr[r + 1] - row_ptr[r]
-    g = np.zeros(S)
-    has = np.zeros(S, np.bool_)
-    for r in range(free.size):
-        if free[r]:
-            has[row_state[r]] = True
-    queue = np.empty(S, np.int64)
-    head = tail = 0
-    for s in range(S):
-        if remaining[s] == 0:
-            queue[tail] = s
-            tail += 1
-    while head < tail:
-        t = queue[head]
-        head += 1
-        if has[t]:
-            g[t] += 1.0  # g(t) = 1 + max g(successors), the max accumulated below
-        for j in range(rev_ptr[t], rev_ptr[t + 1]):
-            r = rev_row[j]
-            if free[r]:
-                s = row_state[r]
-                if g[t] > g[s]:
-                    g[s] = g[t]
-                remaining[s] -= 1
-                if remaining[s] == 0:
-                    queue[tail] = s
-                    tail += 1
-    return g, tail == S
+    g = kahn_longest(remaining, rev_ptr, rev_row, row_state, free)
+    return g, bool(np.all(np.isfinite(g)))
 
 
 @kernel()
@@ -306,7 +283,7 @@ def prepare(state_ptr, row_state, row_ptr, succ, row_cost, is_goal):
     for r in range(allowed.size):
         allowed[r] = allowed[r] and unknown[row_state[r]]
         free[r] = allowed[r] and row_cost[r] <= 0.0
-    g, acyclic = _free_runs(row_state, row_ptr, succ, rev_ptr, rev_row, free, S)
+    g, acyclic = _free_runs(row_state, row_ptr, rev_ptr, rev_row, free, S)
     comp_ptr = np.zeros(1, np.int64)
     comp_states = np.zeros(0, np.int64)
     if acyclic:
